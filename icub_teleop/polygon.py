@@ -1,0 +1,264 @@
+"""Support-polygon geometry on the ground plane (world xy, metres).
+
+A convex polygon is kept both as its vertices (counter-clockwise) and as
+halfspaces ``A p <= b`` with unit-norm rows (row i is the outward normal of
+the edge from vertex i to vertex i+1), so that ``b - A p`` is the distance of
+``p`` to each edge line. Shared by the ZMP corrector and the balance monitor.
+
+All functions are pure; a :class:`SupportPolygon` is immutable (its arrays
+are read-only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "DegeneratePolygonError",
+    "SupportPolygon",
+    "area",
+    "centroid",
+    "contains",
+    "convex_hull",
+    "from_points",
+    "from_vertices",
+    "project",
+    "rect_corners",
+    "rect_polygon",
+    "shrink",
+    "signed_distance",
+]
+
+# Points closer than this [m] are merged; turns smaller than this (as a
+# distance of a vertex to the line of its neighbours) [m] are dropped as
+# collinear; polygons with less area than its square are degenerate.
+_GEOM_TOL_M = 1e-9
+
+
+class DegeneratePolygonError(ValueError):
+    """The points span no area (fewer than 3 non-collinear points), or a
+    shrink margin leaves nothing of the polygon."""
+
+
+@dataclass(frozen=True, eq=False)
+class SupportPolygon:
+    """A convex polygon on the ground, in world xy.
+
+    vertices: (K, 2) [m], counter-clockwise, no duplicates, no collinear runs.
+    A: (K, 2) unit outward edge normals; b: (K,) [m]; inside iff A p <= b.
+    """
+
+    vertices: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+
+    def __post_init__(self) -> None:
+        V = np.array(self.vertices, dtype=float)
+        A = np.array(self.A, dtype=float)
+        b = np.array(self.b, dtype=float).reshape(-1)
+        K = V.shape[0] if V.ndim == 2 else 0
+        if V.ndim != 2 or V.shape[1] != 2 or K < 3:
+            raise DegeneratePolygonError(
+                f"a support polygon needs (K>=3, 2) vertices, got shape {np.shape(self.vertices)}")
+        if A.shape != (K, 2) or b.shape != (K,):
+            raise ValueError(f"A must be ({K}, 2) and b ({K},), got {A.shape} and {b.shape}")
+        if not (np.all(np.isfinite(V)) and np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
+            raise ValueError("support polygon has non-finite vertices or halfspaces")
+        if not np.allclose(np.linalg.norm(A, axis=1), 1.0, atol=1e-9):
+            raise ValueError("support polygon halfspace rows must have unit norm")
+        for name, arr in (("vertices", V), ("A", A), ("b", b)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    @property
+    def num_edges(self) -> int:
+        return int(self.b.shape[0])
+
+    def __repr__(self) -> str:
+        return f"SupportPolygon(vertices={self.vertices.tolist()})"
+
+
+def _halfspaces_of_ccw(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit outward normals and offsets of the edges of CCW vertices V."""
+    E = np.roll(V, -1, axis=0) - V
+    N = np.column_stack([E[:, 1], -E[:, 0]])
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    return N, np.einsum("ij,ij->i", N, V)
+
+
+def convex_hull(points_xy: np.ndarray, tol: float = _GEOM_TOL_M) -> SupportPolygon:
+    """Convex hull of (N, 2) (or (N, >=2), extra columns ignored) points [m].
+
+    Duplicates and collinear points are dropped (Andrew's monotone chain with
+    a distance tolerance ``tol`` [m]). Raises DegeneratePolygonError when the
+    points span no area, ValueError on non-finite points.
+    """
+    P = np.asarray(points_xy, dtype=float)
+    if P.ndim != 2 or P.shape[1] < 2:
+        raise ValueError(f"points must be an (N, 2) array, got shape {P.shape}")
+    P = P[:, :2]
+    if not np.all(np.isfinite(P)):
+        raise ValueError("support points contain NaN or inf")
+    if P.shape[0] < 3:
+        raise DegeneratePolygonError(f"{P.shape[0]} point(s) span no area; need >= 3 non-collinear")
+    P = P[np.lexsort((P[:, 1], P[:, 0]))]
+
+    def turn(o: np.ndarray, a: np.ndarray, c: np.ndarray) -> float:
+        # Signed distance of c from the line o->a (positive: left turn);
+        # 0 when o and a coincide (then c is kept only if it moves on).
+        d = a - o
+        n = np.hypot(d[0], d[1])
+        if n <= tol:
+            return 0.0
+        return float(d[0] * (c[1] - o[1]) - d[1] * (c[0] - o[0])) / n
+
+    def chain(points: np.ndarray) -> list[np.ndarray]:
+        out: list[np.ndarray] = []
+        for p in points:
+            if out and np.hypot(*(p - out[-1])) <= tol:
+                continue
+            while len(out) >= 2 and turn(out[-2], out[-1], p) <= tol:
+                out.pop()
+            out.append(p)
+        return out
+
+    lower = chain(P)
+    upper = chain(P[::-1])
+    hull = lower[:-1] + upper[:-1]
+    # Remove a closing duplicate (first and last within tol).
+    if len(hull) >= 2 and np.hypot(*(hull[0] - hull[-1])) <= tol:
+        hull = hull[:-1]
+    if len(hull) < 3:
+        raise DegeneratePolygonError(
+            f"support points are collinear or coincident (hull has {len(hull)} vertex/vertices)")
+    V = np.array(hull)
+    a = _shoelace_area(V)
+    if a <= tol * tol:
+        raise DegeneratePolygonError(f"support polygon has zero area ({a:.3g} m^2)")
+    A, b = _halfspaces_of_ccw(V)
+    return SupportPolygon(vertices=V, A=A, b=b)
+
+
+def from_points(points_xy: np.ndarray) -> SupportPolygon:
+    """Alias of :func:`convex_hull` (e.g. the foot contact points in contact)."""
+    return convex_hull(points_xy)
+
+
+def from_vertices(vertices_xy: np.ndarray) -> SupportPolygon:
+    """Polygon of convex vertices in any order/orientation (hull re-taken)."""
+    return convex_hull(vertices_xy)
+
+
+def rect_corners(center_xy: np.ndarray, size_xy: tuple[float, float],
+                 yaw: float = 0.0) -> np.ndarray:
+    """(4, 2) corners [m] of a rectangle of size (length along its x, width
+    along its y) [m] centred at center_xy and rotated by yaw [rad] about z."""
+    lx, ly = 0.5 * float(size_xy[0]), 0.5 * float(size_xy[1])
+    local = np.array([[lx, ly], [-lx, ly], [-lx, -ly], [lx, -ly]])
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.array([[c, -s], [s, c]])
+    return local @ R.T + np.asarray(center_xy, dtype=float)[:2]
+
+
+def rect_polygon(center_xy: np.ndarray, size_xy: tuple[float, float],
+                 yaw: float = 0.0) -> SupportPolygon:
+    """A (possibly rotated) rectangle as a SupportPolygon; see rect_corners."""
+    return convex_hull(rect_corners(center_xy, size_xy, yaw))
+
+
+def _shoelace_area(V: np.ndarray) -> float:
+    x, y = V[:, 0], V[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def area(poly: SupportPolygon) -> float:
+    """Area [m^2]."""
+    return _shoelace_area(poly.vertices)
+
+
+def centroid(poly: SupportPolygon) -> np.ndarray:
+    """Area centroid (2,) [m]."""
+    V = poly.vertices
+    # Relative to a vertex for accuracy far from the origin.
+    o = V[0]
+    X = V - o
+    x, y = X[:, 0], X[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    a = 0.5 * cross.sum()
+    cx = ((x + xn) * cross).sum() / (6.0 * a)
+    cy = ((y + yn) * cross).sum() / (6.0 * a)
+    return o + np.array([cx, cy])
+
+
+def signed_distance(poly: SupportPolygon, p: np.ndarray) -> np.ndarray | float:
+    """min over edges of (b - A p) [m] for p (2,) or (N, 2).
+
+    Positive inside: the distance to the nearest edge. Negative outside:
+    minus the largest edge-line violation (a lower bound of the Euclidean
+    distance to the polygon, exact when the closest feature is an edge).
+    """
+    P = np.asarray(p, dtype=float)
+    if P.ndim == 1:
+        return float(np.min(poly.b - poly.A @ P))
+    return np.min(poly.b[None, :] - P @ poly.A.T, axis=1)
+
+
+def contains(poly: SupportPolygon, p: np.ndarray, tol: float = 0.0) -> np.ndarray | bool:
+    """True where signed_distance(poly, p) >= -tol (tol [m])."""
+    d = signed_distance(poly, p)
+    if np.ndim(d) == 0:
+        return bool(d >= -tol)
+    return d >= -tol
+
+
+def project(poly: SupportPolygon, p: np.ndarray) -> np.ndarray:
+    """Closest point (2,) [m] of the polygon to the point p (2,)."""
+    q = np.asarray(p, dtype=float)[:2]
+    if signed_distance(poly, q) >= 0.0:
+        return q.copy()
+    V = poly.vertices
+    W = np.roll(V, -1, axis=0)
+    E = W - V
+    t = np.clip(np.einsum("ij,ij->i", q - V, E) / np.einsum("ij,ij->i", E, E), 0.0, 1.0)
+    C = V + t[:, None] * E
+    return C[np.argmin(np.einsum("ij,ij->i", C - q, C - q))].copy()
+
+
+def shrink(poly: SupportPolygon, margin: float) -> SupportPolygon:
+    """The polygon with every edge moved inward by margin [m] (>= 0).
+
+    Edges that vanish are dropped (the result is the intersection of the
+    offset halfspaces). Raises DegeneratePolygonError when the margin leaves
+    no area (margin >= the inradius), ValueError for a negative margin.
+    """
+    margin = float(margin)
+    if not np.isfinite(margin) or margin < 0.0:
+        raise ValueError(f"shrink margin must be finite and >= 0 m, got {margin}")
+    if margin == 0.0:
+        return poly
+    A, b = poly.A, poly.b - margin
+    K = b.shape[0]
+    # All pairwise intersections of the offset edge lines, kept if inside all
+    # offset halfspaces; their hull is the shrunk polygon (K is small).
+    i, j = np.triu_indices(K, k=1)
+    a1, a2 = A[i], A[j]
+    det = a1[:, 0] * a2[:, 1] - a1[:, 1] * a2[:, 0]
+    ok = np.abs(det) > 1e-12
+    i, j, a1, a2, det = i[ok], j[ok], a1[ok], a2[ok], det[ok]
+    x = (b[i] * a2[:, 1] - a1[:, 1] * b[j]) / det
+    y = (a1[:, 0] * b[j] - b[i] * a2[:, 0]) / det
+    X = np.column_stack([x, y])
+    scale = 1.0 + float(np.max(np.abs(poly.vertices)))
+    inside = np.all(X @ A.T <= b[None, :] + 1e-12 * scale, axis=1)
+    X = X[inside]
+    if X.shape[0] < 3:
+        raise DegeneratePolygonError(
+            f"shrinking by {margin} m leaves no support area (polygon too small)")
+    try:
+        return convex_hull(X)
+    except DegeneratePolygonError as e:
+        raise DegeneratePolygonError(
+            f"shrinking by {margin} m leaves no support area (polygon too small)") from e
