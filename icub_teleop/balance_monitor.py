@@ -1,0 +1,195 @@
+"""BalanceMonitor: what the feet and the CoM are doing, from the plant.
+
+At a fixed period it reads the plant state and contact results and latches:
+- the centre of pressure of the feet's contact forces, p_WCoP (xy) [m],
+- the support polygon: convex hull of the sole corner points that carry a
+  normal force above a threshold (None when fewer than three corners do),
+- the CoM position and velocity, p_WCoM, v_WCoM [m, m/s],
+- the ZMP of the measured CoM motion under the LIPM,
+  p_WZmp = p_CoM - (h / g) a_CoM, with a_CoM a low-passed finite difference,
+- each foot's tilt [rad] (angle of its sole normal from world z) and slip [m]
+  (horizontal displacement of its sole origin from the start),
+- a latched `fell` flag: the base dropped more than fall_base_drop_m below its
+  start height, or a foot tilted past fall_foot_tilt_deg.
+"""
+
+from typing import Optional
+
+import numpy as np
+from pydrake.common.value import Value
+from pydrake.multibody.plant import ContactResults, MultibodyPlant
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from . import polygon
+from .robot import IcubModel
+from .scenario import BalanceConfig
+
+GRAVITY = 9.81
+
+# Layout of the discrete state / `balance` output vector.
+_FIELDS = (
+    ("p_WCoP", 2), ("p_WCoM", 3), ("v_WCoM", 3), ("p_WZmp_lipm", 2),
+    ("a_WCoM_filtered", 2), ("foot_tilt", 2), ("foot_slip", 2),
+    ("base_height", 1), ("fell", 1), ("num_contacts", 1), ("normal_force", 1),
+    ("polygon_margin_cop", 1),
+)
+SLICES = {}
+_i = 0
+for _name, _n in _FIELDS:
+    SLICES[_name] = slice(_i, _i + _n)
+    _i += _n
+STATE_SIZE = _i
+
+
+class BalanceMonitor(LeafSystem):
+    """Inputs: `plant_state` (q, v), `contact_results` (abstract).
+    Outputs: `balance` (vector, see SLICES), `p_WCoP`, `com_state` (6:
+    p_WCoM, v_WCoM), `p_WZmp_lipm`, `foot_tilt_slip` (4: tilts [rad] l, r,
+    slips [m] l, r), `fell`, `support_polygon` (abstract
+    Optional[SupportPolygon]), `contact_mask` (8: sole corners in contact,
+    l then r)."""
+
+    def __init__(self, plant: MultibodyPlant, icub: IcubModel, config: BalanceConfig,
+                 scene_graph=None):
+        super().__init__()
+        self.set_name("balance_monitor")
+        self._plant = plant
+        self._icub = icub
+        self._cfg = config
+        self._ctx = plant.CreateDefaultContext()
+        inst = icub.model_instance
+        self._soles = [plant.GetFrameByName(n, inst) for n in icub.sole_frame_names]
+        self._base = plant.GetBodyByName(icub.base_body_name, inst)
+        self._foot_bodies = [s.body().index() for s in self._soles]
+        self._alpha = 1.0 - np.exp(-2 * np.pi * config.lipm_zmp_filter_hz * config.period_s)
+
+        nx = plant.num_multibody_states()
+        self._state_in = self.DeclareVectorInputPort("plant_state", nx)
+        self._contacts_in = self.DeclareAbstractInputPort(
+            "contact_results", Value(ContactResults()))
+        self._x = self.DeclareDiscreteState(STATE_SIZE)
+        self._poly = self.DeclareAbstractState(Value[object](None))
+        self._mask = self.DeclareDiscreteState(8)
+        # start poses of the soles (xy of origin), base height; set at init
+        self._start = self.DeclareDiscreteState(5)
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(config.period_s, 0.0, self._update)
+
+        self.DeclareStateOutputPort("balance", self._x)
+        self.DeclareStateOutputPort("contact_mask", self._mask)
+        for name in ("p_WCoP", "p_WZmp_lipm"):
+            self.DeclareVectorOutputPort(name, 2, self._slice_output(name),
+                                         {self.all_state_ticket()})
+        self.DeclareVectorOutputPort(
+            "com_state", 6,
+            lambda ctx, out: out.SetFromVector(np.concatenate([
+                self._get(ctx, "p_WCoM"), self._get(ctx, "v_WCoM")])),
+            {self.all_state_ticket()})
+        self.DeclareVectorOutputPort(
+            "foot_tilt_slip", 4,
+            lambda ctx, out: out.SetFromVector(np.concatenate([
+                self._get(ctx, "foot_tilt"), self._get(ctx, "foot_slip")])),
+            {self.all_state_ticket()})
+        self.DeclareVectorOutputPort("fell", 1, self._slice_output("fell"),
+                                     {self.all_state_ticket()})
+        self.DeclareAbstractOutputPort(
+            "support_polygon", lambda: Value[object](None),
+            lambda ctx, out: out.set_value(ctx.get_abstract_state(self._poly).get_value()),
+            {self.all_state_ticket()})
+
+    def _get(self, ctx, name):
+        return ctx.get_discrete_state(self._x).value()[SLICES[name]]
+
+    def _slice_output(self, name):
+        def calc(ctx, out: BasicVector):
+            out.SetFromVector(self._get(ctx, name))
+        return calc
+
+    # ---- events ---------------------------------------------------------
+    def _kinematics(self, context):
+        x = self._state_in.Eval(context)
+        self._plant.SetPositionsAndVelocities(self._ctx, x)
+
+    def _initialize(self, context, state):
+        self._kinematics(context)
+        p = [s.CalcPoseInWorld(self._ctx).translation() for s in self._soles]
+        h = self._base.EvalPoseInWorld(self._ctx).translation()[2]
+        state.get_mutable_discrete_state(self._start).set_value(
+            [p[0][0], p[0][1], p[1][0], p[1][1], h])
+        self._update(context, state, first=True)
+
+    def _update(self, context, state, first: bool = False):
+        plant, ctx, cfg = self._plant, self._ctx, self._cfg
+        self._kinematics(context)
+        x = state.get_mutable_discrete_state(self._x).get_mutable_value()
+        prev = x.copy()
+        start = state.get_discrete_state().get_vector(self._start).value()
+
+        p_WCoM = plant.CalcCenterOfMassPositionInWorld(ctx)
+        v_WCoM = plant.CalcCenterOfMassTranslationalVelocityInWorld(ctx)
+        x[SLICES["p_WCoM"]] = p_WCoM
+        x[SLICES["v_WCoM"]] = v_WCoM
+        if first:
+            a = np.zeros(2)
+        else:
+            a_raw = (v_WCoM[:2] - prev[SLICES["v_WCoM"]][:2]) / cfg.period_s
+            a_prev = prev[SLICES["a_WCoM_filtered"]]
+            a = a_prev + self._alpha * (a_raw - a_prev)
+        x[SLICES["a_WCoM_filtered"]] = a
+        x[SLICES["p_WZmp_lipm"]] = p_WCoM[:2] - (max(p_WCoM[2], 1e-3) / GRAVITY) * a
+
+        tilts, slips, corners_in_contact, mask = [], [], [], np.zeros(8)
+        X_WS = [s.CalcPoseInWorld(ctx) for s in self._soles]
+        for k, X in enumerate(X_WS):
+            tilts.append(np.arccos(np.clip(X.rotation().matrix()[2, 2], -1.0, 1.0)))
+            slips.append(np.linalg.norm(X.translation()[:2] - start[2 * k:2 * k + 2]))
+        x[SLICES["foot_tilt"]] = tilts
+        x[SLICES["foot_slip"]] = slips
+
+        # contact forces on the feet
+        results = self._contacts_in.Eval(context)
+        f_total, m_xy = 0.0, np.zeros(2)
+        p_WC_all = [X.multiply(self._icub.p_SC.T).T for X in X_WS]  # (4,3) per foot
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            a_idx, b_idx = info.bodyA_index(), info.bodyB_index()
+            if b_idx in self._foot_bodies:
+                foot, f = self._foot_bodies.index(b_idx), info.contact_force()
+            elif a_idx in self._foot_bodies:
+                foot, f = self._foot_bodies.index(a_idx), -info.contact_force()
+            else:
+                continue
+            fz = f[2]
+            if fz <= 0:
+                continue
+            p = info.contact_point()
+            f_total += fz
+            m_xy += fz * p[:2]
+            if fz > cfg.contact_force_threshold_n:
+                # the corner nearest to this contact point
+                d = np.linalg.norm(p_WC_all[foot][:, :2] - p[:2], axis=1)
+                c = int(np.argmin(d))
+                if mask[4 * foot + c] == 0:
+                    mask[4 * foot + c] = 1
+                    corners_in_contact.append(p_WC_all[foot][c, :2])
+        x[SLICES["normal_force"]] = f_total
+        x[SLICES["num_contacts"]] = len(corners_in_contact)
+        x[SLICES["p_WCoP"]] = m_xy / f_total if f_total > 1e-6 else p_WCoM[:2]
+        poly: Optional[polygon.SupportPolygon] = None
+        if len(corners_in_contact) >= 3:
+            try:
+                poly = polygon.convex_hull(np.array(corners_in_contact))
+            except polygon.DegeneratePolygonError:
+                poly = None
+        x[SLICES["polygon_margin_cop"]] = (
+            float(polygon.signed_distance(poly, x[SLICES["p_WCoP"]])) if poly is not None
+            else -np.inf)
+        state.get_mutable_abstract_state(self._poly).set_value(poly)
+        state.get_mutable_discrete_state(self._mask).set_value(mask)
+
+        h = self._base.EvalPoseInWorld(ctx).translation()[2]
+        x[SLICES["base_height"]] = h
+        fell = prev[SLICES["fell"]][0] > 0.5 and not first
+        if h < start[4] - cfg.fall_base_drop_m or max(tilts) > np.radians(cfg.fall_foot_tilt_deg):
+            fell = True
+        x[SLICES["fell"]] = 1.0 if fell else 0.0

@@ -1,0 +1,353 @@
+"""MVN network stream over UDP: a receiver thread and a sender.
+
+- `MvnReceiver`: listens on a UDP port in a background thread and always
+  holds the latest complete sample (a `StreamSample`: the HumanFrame plus its
+  arrival time on time.monotonic()). Every datagram goes through
+  `handle_datagram`, which never raises: problems are counted in `stats`.
+- `MvnSender`: sends a HumanMotion as an MVN network streamer would, at its
+  real rate (speed factor, loop), through an optional datagram hook (fault
+  injection, icub_teleop.motion.faults).
+- `cli_stream`: the `icub-teleop stream` subcommand.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import socket
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Callable, Iterable, Optional, Protocol
+
+from .model import HumanFrame, HumanMotion
+from .protocol import (DEFAULT_MAX_PAYLOAD, DEFAULT_MESSAGE_TYPES, DEFAULT_PORT,
+                       REQUIRED_FOR_FRAME, StreamDecoder, StreamSample, StreamStats,
+                       clock_time_of_day, encode_sample)
+
+_MAX_DATAGRAM = 65535
+
+
+class DatagramHook(Protocol):
+    """Called with the datagrams of one sample and the stream time [s];
+    returns the datagrams to send now. May have `flush() -> list[bytes]`."""
+
+    def __call__(self, datagrams: list[bytes], stream_time_s: float) -> list[bytes]: ...
+
+
+class MvnReceiver:
+    """Receives an MVN stream on a UDP socket in a background thread.
+
+    host, port: address to bind (port 0: an ephemeral port, see `.port`).
+    character_id: the character (suit) to accept; None accepts the first seen.
+    required_types: message types a sample needs to be complete.
+    history: keep the last `history` samples (0: only the latest), see
+      `samples()`.
+    poll_s: socket timeout [s]: how promptly `stop()` returns.
+    The socket is bound in the constructor (errors surface there); the
+    thread runs between `start()` and `stop()`, or inside a `with` block.
+    """
+
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT,
+                 character_id: Optional[int] = None, *,
+                 required_types: Iterable[int] = REQUIRED_FOR_FRAME,
+                 history: int = 0, poll_s: float = 0.05,
+                 receive_buffer_bytes: int = 4 * 1024 * 1024):
+        self._decoder = StreamDecoder(character_id, required_types)
+        self._lock = threading.Condition()
+        self._latest: Optional[StreamSample] = None
+        self._history: Optional[deque[StreamSample]] = (
+            deque(maxlen=history) if history > 0 else None)
+        self._stop = threading.Event()
+        self._thread: Optional[threading.Thread] = None
+        self.socket_errors = 0
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, receive_buffer_bytes)
+            except OSError:
+                pass  # the system's maximum applies
+            sock.bind((host, port))
+            sock.settimeout(poll_s)
+        except OSError:
+            sock.close()
+            raise
+        self._sock = sock
+        self.host, self.port = sock.getsockname()[:2]
+
+    # -- lifecycle
+    def start(self) -> "MvnReceiver":
+        if self._thread is None:
+            if self._sock is None:
+                raise RuntimeError("MvnReceiver was stopped; make a new one")
+            self._thread = threading.Thread(
+                target=self._run, name=f"MvnReceiver:{self.port}", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        """Stop the thread and close the socket (idempotent)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+    close = stop
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def __enter__(self) -> "MvnReceiver":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def _run(self) -> None:
+        sock = self._sock
+        while not self._stop.is_set():
+            try:
+                data = sock.recv(_MAX_DATAGRAM)
+            except socket.timeout:
+                continue
+            except OSError:
+                if self._stop.is_set():
+                    break
+                with self._lock:
+                    self.socket_errors += 1
+                self._stop.wait(0.01)
+                continue
+            self.handle_datagram(data, time.monotonic())
+
+    # -- data
+    def handle_datagram(self, data: bytes,
+                        arrival_time: Optional[float] = None) -> list[StreamSample]:
+        """Decode one datagram and update the latest sample; never raises.
+        arrival_time: time.monotonic() [s] (default now)."""
+        if arrival_time is None:
+            arrival_time = time.monotonic()
+        with self._lock:
+            samples = self._decoder.handle_datagram(data, arrival_time)
+            if samples:
+                self._latest = samples[-1]
+                if self._history is not None:
+                    self._history.extend(samples)
+            self._lock.notify_all()
+        return samples
+
+    def latest(self) -> Optional[StreamSample]:
+        """The newest complete sample (with its arrival time), or None."""
+        with self._lock:
+            return self._latest
+
+    def samples(self) -> list[StreamSample]:
+        """The last `history` samples received, oldest first."""
+        with self._lock:
+            return list(self._history or ())
+
+    @property
+    def stats(self) -> StreamStats:
+        """A snapshot of the counters."""
+        with self._lock:
+            return self._decoder.stats.copy()
+
+    def wait_until(self, predicate: Callable[["MvnReceiver"], bool],
+                   timeout_s: float) -> bool:
+        """Block until predicate(self) is true (checked after each datagram)
+        or timeout_s [s] passes; returns the predicate's last value."""
+        deadline = time.monotonic() + timeout_s
+        with self._lock:
+            while True:
+                # The predicate may call latest()/stats: the lock is re-entrant.
+                if predicate(self):
+                    return True
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._lock.wait(min(remaining, 0.1))
+
+    def wait_for_samples(self, n: int, timeout_s: float) -> bool:
+        """Block until n samples in total have completed (or timeout_s [s])."""
+        return self.wait_until(lambda r: r._decoder.stats.samples >= n, timeout_s)
+
+
+@dataclass
+class SendStats:
+    """What a sender sent. elapsed_s: wall-clock time streaming [s]."""
+
+    samples: int = 0
+    datagrams: int = 0
+    bytes: int = 0
+    send_errors: int = 0
+    loops: int = 0  # complete passes through the motion
+    elapsed_s: float = 0.0
+    interrupted: bool = False
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class MvnSender:
+    """Sends frames as an Xsens MVN network streamer (unconnected UDP socket).
+
+    hook: optional DatagramHook (e.g. faults.StreamFaultInjector) applied to
+      each sample's datagrams before they are sent.
+    """
+
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT,
+                 character_id: int = 0, *,
+                 message_types: Iterable[int] = DEFAULT_MESSAGE_TYPES,
+                 max_payload: int = DEFAULT_MAX_PAYLOAD,
+                 hook: Optional[DatagramHook] = None):
+        if not 0 < port < 65536:
+            raise ValueError(f"destination port must be 1..65535, got {port}")
+        if not 0 <= character_id <= 255:
+            raise ValueError(f"character ID must be 0..255, got {character_id}")
+        self.address = (host, port)
+        self.character_id = character_id
+        self.message_types = tuple(message_types)
+        self.max_payload = max_payload
+        self.hook = hook
+        self.stats = SendStats()
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+    def __enter__(self) -> "MvnSender":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def send_datagrams(self, datagrams: Iterable[bytes]) -> int:
+        """Send raw datagrams (no hook); returns how many went out."""
+        sent = 0
+        for d in datagrams:
+            try:
+                self._sock.sendto(d, self.address)
+            except OSError:
+                self.stats.send_errors += 1
+                continue
+            sent += 1
+            self.stats.datagrams += 1
+            self.stats.bytes += len(d)
+        return sent
+
+    def send_frame(self, frame: HumanFrame, sample_counter: int, *,
+                   time_code_ms: Optional[int] = None,
+                   stream_time_s: Optional[float] = None) -> int:
+        """Encode and send one sample (through the hook); returns the number
+        of datagrams sent. stream_time_s: time given to the hook (default
+        the time code)."""
+        datagrams = encode_sample(
+            frame, sample_counter, character_id=self.character_id,
+            time_code_ms=time_code_ms, clock_time_s=clock_time_of_day(time.time()),
+            message_types=self.message_types, max_payload=self.max_payload)
+        if self.hook is not None:
+            if stream_time_s is None:
+                stream_time_s = (frame.t if time_code_ms is None else time_code_ms / 1000.0)
+            datagrams = self.hook(datagrams, stream_time_s)
+        self.stats.samples += 1
+        return self.send_datagrams(datagrams)
+
+    def flush(self) -> int:
+        """Send what the hook still holds back (end of stream)."""
+        flush = getattr(self.hook, "flush", None)
+        return self.send_datagrams(flush()) if flush is not None else 0
+
+    def stream(self, motion: HumanMotion, *, speed: float = 1.0, loop: bool = False,
+               stop: Optional[threading.Event] = None, first_counter: int = 0,
+               max_loops: Optional[int] = None,
+               on_sent: Optional[Callable[[int, float], None]] = None) -> SendStats:
+        """Send the whole motion paced at its time stamps divided by `speed`
+        (loop: again and again, counters and time codes continuing).
+
+        Sample i of pass k goes out at start + (k P + t_i - t_0) / speed on
+        time.monotonic(), with P = duration + 1 / rate_hz; its header time
+        code is (k P + t_i - t_0) [ms]. Returns when done, when `stop` is set,
+        or after `max_loops` passes; KeyboardInterrupt propagates (stats are
+        kept in self.stats). on_sent(sample_counter, time.monotonic()) is
+        called after each sample is sent (latency measurements).
+        """
+        if not (speed > 0 and speed < float("inf")):
+            raise ValueError(f"speed must be a positive number, got {speed}")
+        stop = stop if stop is not None else threading.Event()
+        t = motion.t - motion.t[0]
+        period = motion.duration + 1.0 / motion.rate_hz
+        passes = max_loops if max_loops is not None else (None if loop else 1)
+        st = self.stats
+        start = time.monotonic()
+        counter = first_counter
+        k = 0
+        try:
+            while (passes is None or k < passes) and not stop.is_set():
+                for i in range(motion.num_samples):
+                    stream_time = k * period + float(t[i])
+                    delay = start + stream_time / speed - time.monotonic()
+                    if delay > 0 and stop.wait(delay):
+                        break
+                    if stop.is_set():
+                        break
+                    self.send_frame(motion.frame(i), counter % 2**32,
+                                    time_code_ms=int(round(stream_time * 1000.0)),
+                                    stream_time_s=stream_time)
+                    if on_sent is not None:
+                        on_sent(counter, time.monotonic())
+                    counter += 1
+                else:
+                    k += 1
+                    st.loops += 1
+            self.flush()
+        except KeyboardInterrupt:
+            st.interrupted = True
+            raise
+        finally:
+            st.elapsed_s = time.monotonic() - start
+        return st
+
+
+def cli_stream(args) -> int:
+    """`icub-teleop stream SRC [--host] [--port] [--speed] [--loop] [--fault]
+    [--character-id]`: one status line at start, a summary at the end;
+    Ctrl-C ends the stream cleanly."""
+    from .load import load_motion  # lazily: the readers are heavy
+    from .faults import FaultSpec, StreamFaultInjector
+
+    if not args.speed > 0:
+        raise ValueError(f"--speed must be positive, got {args.speed}")
+    spec = FaultSpec.parse(args.fault) if args.fault else FaultSpec()
+    motion = load_motion(args.src)
+    injector = None if spec.is_empty() else StreamFaultInjector(spec)
+    sender = MvnSender(args.host, args.port, args.character_id, hook=injector)
+    print(f"icub-teleop stream: {motion.source}: {motion.num_samples} samples at"
+          f" {motion.rate_hz:g} Hz ({motion.duration:.2f} s) -> udp://{args.host}:{args.port}"
+          f" character {args.character_id}, speed {args.speed:g}"
+          f"{', looping (Ctrl-C to stop)' if args.loop else ''}"
+          f"{', faults ' + spec.describe() if injector else ''}", flush=True)
+    try:
+        sender.stream(motion, speed=args.speed, loop=args.loop)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sender.close()
+    st = sender.stats
+    line = (f"icub-teleop stream: sent {st.samples} samples ({st.datagrams} datagrams,"
+            f" {st.bytes} B) in {st.elapsed_s:.2f} s, {st.loops} complete pass(es)")
+    if st.send_errors:
+        line += f", {st.send_errors} send errors"
+    if injector is not None:
+        c = injector.counts
+        line += (f"; injected: {c.lost} lost, {c.duplicated} duplicated, {c.reordered}"
+                 f" reordered, {c.dropout} in dropouts, {c.nan_samples} NaN,"
+                 f" {c.jump_samples} jumps, {c.restarts} restarts")
+    if st.interrupted:
+        line += " (interrupted)"
+    print(line, flush=True)
+    return 0

@@ -1,0 +1,163 @@
+"""MvnSource: the operator's motion as a Drake system (replay or live).
+
+Output ports
+- `human_frame` (abstract, HumanFrame): the latched sample. In live mode it
+  is None until the first sample arrives (unless an `initial_frame` is given)
+  and holds the last sample while the stream is stale.
+- `status` (vector, 3): [sample_age_s, fresh (1/0), sample_index].
+  sample_age_s [s] is the age of the latched sample when it was latched
+  (+inf before any sample); fresh is 1 when that age is at most
+  `timeout_s`; sample_index is the motion index (replay) or the stream's
+  sample counter (live), -1 before any sample.
+
+The sample is latched into abstract state by a periodic unrestricted update
+every `period_s` (and at initialisation), so both outputs are consistent
+within a tick and nothing is recomputed per Eval.
+
+Modes
+- replay: simulation time t plays the motion from its first sample, with a
+  zero-order hold: frame_at(t_0 + t). The age is t_0 + t minus the sample's
+  time stamp, so the source goes stale `timeout_s` after the recording ends.
+- live: wraps an MvnReceiver and latches its latest sample. The age is
+  wall-clock based (time.monotonic() - arrival time), so the simulator MUST
+  be paced at real time (`Simulator.set_target_realtime_rate(1)`) in live
+  mode; otherwise the age says nothing about simulated time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
+
+from icub_teleop.motion.model import HumanFrame, HumanMotion
+from icub_teleop.motion.protocol import DEFAULT_PORT
+
+STATUS_SAMPLE_AGE = 0
+STATUS_FRESH = 1
+STATUS_SAMPLE_INDEX = 2
+STATUS_SIZE = 3
+
+MODES = ("replay", "live")
+
+
+@dataclass
+class MvnSourceConfig:
+    """MvnSource settings (yaml_load_typed).
+
+    mode: "replay" (a loaded motion) or "live" (UDP stream).
+    timeout_s: a sample older than this [s] is stale.
+    period_s: latch period [s].
+    host, port: UDP address to listen on (live); port 0 = ephemeral.
+    character_id: the suit to accept (live); None = the first one seen.
+    """
+
+    mode: str = "replay"
+    timeout_s: float = 0.1
+    period_s: float = 0.004
+    host: str = "127.0.0.1"
+    port: int = DEFAULT_PORT
+    character_id: Optional[int] = None
+
+    def validate(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"MvnSourceConfig.mode must be one of {MODES}, got {self.mode!r}")
+        if not (self.timeout_s > 0 and math.isfinite(self.timeout_s)):
+            raise ValueError(f"MvnSourceConfig.timeout_s must be > 0, got {self.timeout_s}")
+        if not (self.period_s > 0 and math.isfinite(self.period_s)):
+            raise ValueError(f"MvnSourceConfig.period_s must be > 0, got {self.period_s}")
+
+
+@dataclass(frozen=True)
+class _Latched:
+    frame: Optional[HumanFrame]
+    age_s: float
+    index: int
+    fresh: bool
+
+
+class MvnSource(LeafSystem):
+    """Human motion source (see the module docstring).
+
+    config: MvnSourceConfig.
+    motion: the recording to replay (replay mode).
+    receiver: an MvnReceiver to read (live mode); without one, the source
+      makes one from config.host/port/character_id, starts it, and owns it
+      (`close()` stops it).
+    initial_frame: output before the first sample (default: the first
+      sample of the motion in replay, None in live).
+    """
+
+    def __init__(self, config: MvnSourceConfig, motion: Optional[HumanMotion] = None,
+                 receiver=None, initial_frame: Optional[HumanFrame] = None):
+        LeafSystem.__init__(self)
+        config.validate()
+        self.config = config
+        self._motion = motion
+        self._receiver = receiver
+        self._owns_receiver = False
+        if config.mode == "replay":
+            if motion is None:
+                raise ValueError("MvnSource in replay mode needs a motion")
+            if initial_frame is None:
+                initial_frame = motion.frame(0)
+        else:
+            if receiver is None:
+                from icub_teleop.motion.udp import MvnReceiver
+                self._receiver = MvnReceiver(config.host, config.port, config.character_id)
+                self._owns_receiver = True
+                self._receiver.start()
+        self._initial = _Latched(initial_frame, math.inf, -1, False)
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(self._initial))
+        ticket = {self.abstract_state_ticket(self._state_index)}
+        self.DeclareAbstractOutputPort(
+            "human_frame", lambda: AbstractValue.Make(initial_frame),
+            self._calc_frame, prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("status", STATUS_SIZE, self._calc_status,
+                                     prerequisites_of_calc=ticket)
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._latch)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(config.period_s, 0.0, self._latch)
+
+    @property
+    def receiver(self):
+        """The MvnReceiver in live mode (None in replay)."""
+        return self._receiver
+
+    def close(self) -> None:
+        """Stop the receiver if this source made it."""
+        if self._owns_receiver and self._receiver is not None:
+            self._receiver.stop()
+
+    # -- the latch
+    def _sample(self, t: float) -> _Latched:
+        timeout = self.config.timeout_s
+        if self._motion is not None and self.config.mode == "replay":
+            m = self._motion
+            tm = float(m.t[0]) + t
+            i = m.index_at(tm)
+            age = max(0.0, tm - float(m.t[i]))
+            return _Latched(m.frame(i), age, i, age <= timeout)
+        sample = self._receiver.latest()
+        if sample is None:
+            return self._initial
+        age = time.monotonic() - sample.arrival_time
+        return _Latched(sample.frame, age, sample.sample_counter, age <= timeout)
+
+    def _latch(self, context: Context, state: State) -> None:
+        state.get_mutable_abstract_state(self._state_index).set_value(
+            self._sample(context.get_time()))
+
+    def _latched(self, context: Context) -> _Latched:
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def _calc_frame(self, context: Context, output: AbstractValue) -> None:
+        output.set_value(self._latched(context).frame)
+
+    def _calc_status(self, context: Context, output: BasicVector) -> None:
+        s = self._latched(context)
+        output.SetFromVector(np.array([s.age_s, 1.0 if s.fresh else 0.0, float(s.index)]))

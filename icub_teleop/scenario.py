@@ -1,0 +1,137 @@
+"""Scenarios: one typed YAML file per experiment in diagrams/.
+
+A `Scenario` embeds Drake's own configuration structs (MultibodyPlantConfig,
+SimulatorConfig, VisualizationConfig) next to the project's sections, and is
+loaded with `yaml_load_typed`, so a typo in a key is an error, not a silent
+default. `load_scenario(name_or_path)` resolves a name in diagrams/ or a
+path; `dump_scenario` writes the resolved scenario into a run folder.
+"""
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.analysis import SimulatorConfig
+from pydrake.visualization import VisualizationConfig
+
+from .paths import diagrams_dir
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be loaded: unknown name, bad YAML, bad value."""
+
+
+def _default_plant_config() -> MultibodyPlantConfig:
+    return MultibodyPlantConfig(
+        time_step=0.001, discrete_contact_approximation="sap",
+        contact_model="point", penetration_allowance=0.001)
+
+
+def _default_simulator_config() -> SimulatorConfig:
+    return SimulatorConfig(target_realtime_rate=0.0, publish_every_time_step=False)
+
+
+def _default_visualization() -> VisualizationConfig:
+    return VisualizationConfig(publish_period=1.0 / 32, publish_contacts=False,
+                               publish_inertia=False, publish_proximity=False)
+
+
+@dataclass
+class Push:
+    """An external force on the robot base (root_link) [N], over a time window [s]."""
+
+    start_s: float = 1.0
+    duration_s: float = 0.1
+    force_W: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # N, world
+    torque_W: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # N m
+
+
+@dataclass
+class BalanceConfig:
+    """BalanceMonitor settings: when the robot counts as fallen."""
+
+    period_s: float = 0.004
+    fall_base_drop_m: float = 0.15  # base below its start height by this much
+    fall_foot_tilt_deg: float = 20.0  # a foot tilted past this
+    contact_force_threshold_n: float = 1.0  # a corner point is "in contact" above it
+    lipm_zmp_filter_hz: float = 20.0  # low-pass of the measured-CoM LIPM ZMP
+
+
+@dataclass
+class LogConfig:
+    """What the run writes; period of the signal loggers [s]."""
+
+    period_s: float = 0.004
+    replay_html: bool = True
+    plots: bool = True
+
+
+@dataclass
+class Scenario:
+    """One experiment. `mode` is "stand" (PD holds the start posture) or
+    "teleop" (the whole retargeting diagram)."""
+
+    name: str = "stand"
+    description: str = ""
+    mode: str = "stand"
+    robot: str = "iCubNancy01"
+    duration_s: float = 5.0
+    initial_base_height_offset_m: float = 0.0  # > 0 drops the robot from that high
+    plant_config: MultibodyPlantConfig = field(default_factory=_default_plant_config)
+    simulator_config: SimulatorConfig = field(default_factory=_default_simulator_config)
+    visualization: VisualizationConfig = field(default_factory=_default_visualization)
+    balance: BalanceConfig = field(default_factory=BalanceConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+    pushes: list[Push] = field(default_factory=list)
+
+    def validate(self) -> None:
+        if self.mode not in ("stand", "teleop"):
+            raise ScenarioError(f"scenario {self.name}: mode must be stand or teleop, "
+                                f"got {self.mode!r}")
+        if not self.duration_s > 0:
+            raise ScenarioError(f"scenario {self.name}: duration_s must be > 0")
+        if not self.plant_config.time_step > 0:
+            raise ScenarioError(f"scenario {self.name}: plant_config.time_step must be > 0 "
+                                "(the plant is discrete)")
+        if self.balance.period_s <= 0 or self.log.period_s <= 0:
+            raise ScenarioError(f"scenario {self.name}: periods must be > 0")
+
+
+def scenario_names() -> list[str]:
+    return sorted(p.stem for p in diagrams_dir().glob("*.yaml"))
+
+
+def resolve_scenario_path(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.is_file():
+        if not p.is_file():
+            raise ScenarioError(f"scenario file {p} does not exist")
+        return p
+    candidate = diagrams_dir() / f"{name_or_path}.yaml"
+    if candidate.is_file():
+        return candidate
+    raise ScenarioError(f"unknown scenario {name_or_path!r}; known: "
+                        f"{', '.join(scenario_names())} (or give a YAML path)")
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    path = resolve_scenario_path(name_or_path)
+    try:
+        scenario = yaml_load_typed(schema=Scenario, filename=str(path))
+    except Exception as e:  # yaml_load_typed raises several kinds
+        raise ScenarioError(f"{path}: {type(e).__name__}: {e}") from None
+    scenario.validate()
+    return scenario
+
+
+def dump_scenario(scenario: Scenario, path: Path) -> None:
+    path.write_text(yaml_dump_typed(scenario))
+
+
+def replace(scenario: Scenario, **changes) -> Scenario:
+    s = dataclasses.replace(scenario, **changes)
+    s.validate()
+    return s
