@@ -94,7 +94,11 @@ def _resolve(spec: str):
 
 
 def main(argv=None) -> int:
+    import logging
+    import os
+
     args = make_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     from icub_teleop.motion.model import MotionDataError
     try:
         rc = _resolve(args.func)(args)
@@ -102,6 +106,8 @@ def main(argv=None) -> int:
         print("icub-teleop: interrupted", file=sys.stderr)
         return 130
     except (UserError, MotionDataError, FileNotFoundError, ValueError) as e:
+        if os.environ.get("ICUB_TELEOP_DEBUG"):
+            raise
         print(f"icub-teleop: error: {e}", file=sys.stderr)
         return 2
     return int(rc or 0)

@@ -27,7 +27,7 @@ from .paths import cache_dir
 log = logging.getLogger(__name__)
 
 _MESH_RE = re.compile(r'filename="package://iCub/([^"]+)\.dae"')
-_CACHE_FORMAT = 3  # bump when the conversion changes
+_CACHE_FORMAT = 4  # bump when the conversion changes
 
 
 class UnknownRobotError(ValueError):
@@ -136,7 +136,8 @@ def fix_inertias(urdf_text: str) -> tuple[str, list[str]]:
                           [v["ixy"], v["iyy"], v["iyz"]],
                           [v["ixz"], v["iyz"], v["izz"]]])
             e = np.linalg.eigvalsh(I)
-            return e[0] >= 0 and e[0] + e[1] >= e[2] * (1 - 1e-9)
+            tol = 1e-12 + 1e-9 * abs(e[2])  # zero (point-mass) inertias are valid
+            return e[0] >= -tol and e[0] + e[1] >= e[2] - tol
 
         if valid(vals):
             continue

@@ -155,14 +155,14 @@ def compute_start_posture(config: Optional[RobotConfig] = None) -> StartPosture:
     q_sol = result.GetSolution(q)
     plant.SetPositions(ctx, q_sol)
     X_WB = base.EvalPoseInWorld(ctx)
-    def clean(x, digits=6):  # drop solver noise below 1e-6 (deg or m)
+    def clean(x, digits=9):  # drop solver noise below 1e-9 (deg or m)
         return float(round(float(x), digits)) + 0.0
 
     joints = {n: clean(np.degrees(q_sol[plant.GetJointByName(n, instance).position_start()]))
               for n in JOINT_NAMES}
     return StartPosture(
         robot=cfg.robot,
-        p_WB=[clean(v, 7) for v in X_WB.translation()],
+        p_WB=[clean(v) for v in X_WB.translation()],
         rpy_WB_deg=[clean(v) for v in np.degrees(RollPitchYaw(X_WB.rotation()).vector())],
         joints_deg=joints, foot_separation_m=float(width))
 

@@ -1,13 +1,13 @@
 # Made by `python -m icub_teleop.start_posture` (InverseKinematics); do not edit by hand.
 robot: iCubNancy01
-p_WB: [-0.007832, -4.4e-06, 0.6163671]
-rpy_WB_deg: [0.0, 0.028912, -179.999983]
+p_WB: [-0.007832029, -4.371e-06, 0.616367095]
+rpy_WB_deg: [-4.56e-07, 0.02891176, -179.999983402]
 joints_deg:
-  l_ankle_pitch: -13.84307
-  l_ankle_roll: -0.000377
+  l_ankle_pitch: -13.843069663
+  l_ankle_roll: -0.000376885
   l_elbow: 15.0
-  l_hip_pitch: 6.128431
-  l_hip_roll: 0.000924
+  l_hip_pitch: 6.128431065
+  l_hip_roll: 0.000924397
   l_hip_yaw: 0.0
   l_knee: -20.0
   l_shoulder_pitch: 0.0
@@ -19,11 +19,11 @@ joints_deg:
   neck_pitch: 0.0
   neck_roll: 0.0
   neck_yaw: 0.0
-  r_ankle_pitch: -13.842652
-  r_ankle_roll: 0.0006
+  r_ankle_pitch: -13.842651951
+  r_ankle_roll: 0.000599569
   r_elbow: 15.0
-  r_hip_pitch: 6.127584
-  r_hip_roll: -0.000744
+  r_hip_pitch: 6.12758423
+  r_hip_roll: -0.000744468
   r_hip_yaw: 0.0
   r_knee: -20.0
   r_shoulder_pitch: 0.0

@@ -1,0 +1,30 @@
+# Quick start on a fresh clone:  make demo   |   make test
+# Both create .venv if it is missing and install the project into it.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+
+.PHONY: demo test bench diagram clean-venv
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/icub-teleop run stand --duration 5
+
+test: $(STAMP)
+	$(VENV)/bin/pytest -q
+
+bench: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[test,bench]'
+	$(VENV)/bin/icub-teleop bench
+
+diagram: $(STAMP)
+	$(VENV)/bin/icub-teleop diagram
+
+clean-venv:
+	rm -rf $(VENV)
