@@ -61,19 +61,31 @@ def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions (w, x, y, z),
-    w >= 0."""
+    w >= 0.
+
+    Shepperd's method: the components are divided by the largest of
+    |w|, |x|, |y|, |z|, so rotations by ~180 deg (w ~ 0) keep the relative
+    signs of x, y, z (taking each sign from R[2,1] - R[1,2] etc. loses them).
+    """
     R = np.asarray(R, dtype=float)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    q = np.empty(R.shape[:-2] + (4,))
-    q[..., 0] = np.sqrt(np.maximum(0.0, 1 + m00 + m11 + m22)) / 2
-    q[..., 1] = np.sqrt(np.maximum(0.0, 1 + m00 - m11 - m22)) / 2
-    q[..., 2] = np.sqrt(np.maximum(0.0, 1 - m00 + m11 - m22)) / 2
-    q[..., 3] = np.sqrt(np.maximum(0.0, 1 - m00 - m11 + m22)) / 2
-    q[..., 1] = np.copysign(q[..., 1], R[..., 2, 1] - R[..., 1, 2])
-    q[..., 2] = np.copysign(q[..., 2], R[..., 0, 2] - R[..., 2, 0])
-    q[..., 3] = np.copysign(q[..., 3], R[..., 1, 0] - R[..., 0, 1])
+    m = lambda i, j: R[..., i, j]  # noqa: E731
+    d = np.stack([1 + m(0, 0) + m(1, 1) + m(2, 2),
+                  1 + m(0, 0) - m(1, 1) - m(2, 2),
+                  1 - m(0, 0) + m(1, 1) - m(2, 2),
+                  1 - m(0, 0) - m(1, 1) + m(2, 2)], axis=-1)  # 4 * component^2
+    k = np.argmax(d, axis=-1)
+    s = 2.0 * np.sqrt(np.maximum(np.take_along_axis(d, k[..., None], -1)[..., 0], 1e-300))
+    # each row: 4 * (w, x, y, z) * c_k, with c_k the largest component
+    w_ = m(2, 1) - m(1, 2), m(0, 2) - m(2, 0), m(1, 0) - m(0, 1)
+    cand = np.stack([
+        np.stack([d[..., 0], w_[0], w_[1], w_[2]], -1),
+        np.stack([w_[0], d[..., 1], m(0, 1) + m(1, 0), m(0, 2) + m(2, 0)], -1),
+        np.stack([w_[1], m(0, 1) + m(1, 0), d[..., 2], m(1, 2) + m(2, 1)], -1),
+        np.stack([w_[2], m(0, 2) + m(2, 0), m(1, 2) + m(2, 1), d[..., 3]], -1),
+    ], axis=-2)
+    q = np.take_along_axis(cand, k[..., None, None], -2)[..., 0, :] / s[..., None]
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    return q
+    return q * np.where(q[..., :1] < 0, -1.0, 1.0)
 
 
 def rot_x(a):
