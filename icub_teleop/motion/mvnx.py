@@ -9,8 +9,8 @@ What the real files showed (shared/data/mvnx, tests/test_mvnx.py):
 - Joint angles: the `jointAngle` field means the same thing in v3 and v4
   (the convention of rotations.py, also the one of the YARP streamer).
 - Segment orientations: v3 files (normal and calibration frames) use arm
-  segment frames whose long axis is -z (right) / -z (left): the frames of
-  rotations.py, all aligned with world when the arms hang down. v4 files
+  segment frames whose -z axis runs down the arm: the frames of rotations.py,
+  all aligned with world when the arms hang down (N-pose). v4 files
   (MVN 2019) give the arm segments (upper arm, forearm, hand) frames aligned
   with world in T-pose instead (long axis along -y / +y) and declare the
   offset with their `tpose-isb` calibration frame:
@@ -18,10 +18,13 @@ What the real files showed (shared/data/mvnx, tests/test_mvnx.py):
   The reader applies C_S to every v4 orientation (normal and calibration
   frames) when both `tpose` and `tpose-isb` frames are present, so that
   `rotations.joint_angles_from_orientations(quat_WS)` reproduces the
-  `jointAngle` field for every file (3e-4 deg on all three real files).
+  `jointAngle` field for every file (v3: 3e-4 deg; v4: 2e-3 deg, the worst
+  near the gimbal lock of a left elbow at 86 deg abduction).
 - MVN calibration frames are the body model's reference layout, not a
   recording of the operator: even the v3 `npose` / v4 `identity` frames have
-  the arms sideways (T-pose positions), their arm frames rotated by C_S.
+  the arms sideways (T-pose positions), their arm frames rotated by C_S. The
+  reader gives an npose/identity calibration MVN's N-pose joint angles
+  (zeros) but keeps the frame's segment poses as stored.
 - `time` is an integer number of ms in MVN exports: at 240 Hz the steps
   alternate 4 and 5 ms (+-0.5 ms jitter); the reader keeps it as written.
 """
@@ -144,6 +147,9 @@ def read_mvnx(path: PathLike) -> HumanMotion:
     ground_attr: Optional[str] = None
     skipped_types: dict[str, int] = {}
     n_seg = n_joint = None
+    seg_order: Optional[np.ndarray] = None
+    joint_order: Optional[np.ndarray] = None
+    subject_seg_count: Optional[str] = None
     frames_el = None
     in_segments = False
     k = 0  # normal frame counter
@@ -165,6 +171,7 @@ def read_mvnx(path: PathLike) -> HumanMotion:
                     info["configuration"] = el.get("configuration")
                     info["subject_label"] = el.get("label")
                     ground_attr = el.get("groundZ")
+                    subject_seg_count = el.get("segmentCount")
                 elif tag == "segments":
                     in_segments = True
                 elif tag == "frames":
@@ -195,32 +202,42 @@ def read_mvnx(path: PathLike) -> HumanMotion:
                 el.clear()
             elif tag == "segments":
                 in_segments = False
+                seg_order = _order(path, "segments", seg_labels, SEGMENT_NAMES, {})
+                if subject_seg_count is not None and subject_seg_count != str(len(seg_labels)):
+                    raise MotionDataError(
+                        f"{path}: subject segmentCount={subject_seg_count} but"
+                        f" {len(seg_labels)} <segment> elements")
+            elif tag == "joints":
+                joint_order = _order(path, "joints", joint_labels, JOINT_NAMES,
+                                     JOINT_NAME_ALIASES)
+                _check_connectors(path, joint_labels, joint_connectors)
             elif tag == "joint":
                 joint_labels.append(el.get("label", ""))
                 c = {_local(ch.tag): (ch.text or "").strip() for ch in el}
                 joint_connectors.append((c.get("connector1", ""), c.get("connector2", "")))
                 el.clear()
             elif tag == "contactDefinition":
-                contact_labels.append((int(el.get("index", len(contact_labels))),
-                                       el.get("label", "")))
+                idx = el.get("index", str(len(contact_labels)))
+                if not idx.isdigit():
+                    raise MotionDataError(f"{path}: contactDefinition index {idx!r} is not a number")
+                contact_labels.append((int(idx), el.get("label", "")))
             elif tag == "mvn":
                 info["mvn_version"] = el.get("version")
     except ET.ParseError as e:
         line, col = e.position
+        what = str(e).split(": line")[0]
         raise MotionDataError(
             f"{path}: truncated or malformed XML at line {line}, column {col}"
-            f" ({e}); {k} normal frames read before it") from None
+            f" ({what}); {k} normal frames read before it") from None
 
     if k == 0:
         raise MotionDataError(f"{path}: no normal (motion) frames in the file")
-    seg_order = (_order(path, "segments", seg_labels, SEGMENT_NAMES, {})
-                 if seg_labels else np.arange(NUM_SEGMENTS))
-    joint_order = (_order(path, "joints", joint_labels, JOINT_NAMES, JOINT_NAME_ALIASES)
-                   if joint_labels else np.arange(NUM_JOINTS))
-    if joint_labels:
-        _check_connectors(path, joint_labels, joint_connectors)
-    if not seg_labels:
+    if seg_order is None:
+        seg_order = np.arange(NUM_SEGMENTS)
         info["note_segments"] = "no <segments>: MVN segment order assumed"
+    if joint_order is None:
+        joint_order = np.arange(NUM_JOINTS)
+        info["note_joints"] = "no <joints>: MVN joint order assumed"
 
     t_ms = np.array(times)
     dt = np.diff(t_ms)
