@@ -27,7 +27,7 @@ from .paths import cache_dir
 log = logging.getLogger(__name__)
 
 _MESH_RE = re.compile(r'filename="package://iCub/([^"]+)\.dae"')
-_CACHE_FORMAT = 4  # bump when the conversion changes
+_CACHE_FORMAT = 5  # bump when the conversion changes
 
 
 class UnknownRobotError(ValueError):
@@ -211,8 +211,11 @@ def prepared_urdf(robot: str = "iCubNancy01", *, link_collisions: bool = True
         if not dst.is_file():
             _convert_mesh(share / f"{rel}.dae", dst)
             converted += 1
-    fixed_text, notes = fix_inertias(
-        _MESH_RE.sub(r'filename="package://iCub/\1.obj"', text))
+    # The URDF paints every link black (rgba 0 0 0 1); iCub's covers are
+    # light grey, which also shows the shape in Meshcat.
+    text_obj = _MESH_RE.sub(r'filename="package://iCub/\1.obj"', text)
+    text_obj = text_obj.replace('rgba="0 0 0 1"', 'rgba="0.78 0.78 0.76 1"')
+    fixed_text, notes = fix_inertias(text_obj)
     fixed_text = _root_link_as_base(fixed_text)
     if not link_collisions:
         fixed_text = _strip_collisions(fixed_text)

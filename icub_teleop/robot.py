@@ -256,8 +256,8 @@ def AddGround(plant: MultibodyPlant, friction: float = 1.0,
     plant.RegisterCollisionGeometry(
         plant.world_body(), RigidTransform(), HalfSpace(), "ground", props)
     plant.RegisterVisualGeometry(
-        plant.world_body(), RigidTransform([0, 0, -0.005]), Box(4, 4, 0.01),
-        "ground_visual", np.array([0.85, 0.85, 0.82, 1.0]))
+        plant.world_body(), RigidTransform([0, 0, -0.005]), Box(2.5, 2.5, 0.01),
+        "ground_visual", np.array([0.55, 0.6, 0.65, 1.0]))
 
 
 def _contact_properties(friction, stiffness, dissipation) -> ProximityProperties:

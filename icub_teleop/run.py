@@ -98,6 +98,8 @@ def add_meshcat_visualizer(builder: DiagramBuilder, station: Station, scenario: 
                            meshcat: Optional[Meshcat]):
     if meshcat is None:
         return None
+    # a three-quarter view of the robot (and of the skeleton beside it)
+    meshcat.SetCameraPose(camera_in_world=[1.6, -1.3, 1.0], target_in_world=[0.0, 0.3, 0.4])
     params = MeshcatVisualizerParams(
         publish_period=scenario.visualization.publish_period, role=Role.kIllustration,
         delete_on_initialization_event=True)
