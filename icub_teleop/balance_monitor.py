@@ -31,8 +31,9 @@ _FIELDS = (
     ("p_WCoP", 2), ("p_WCoM", 3), ("v_WCoM", 3), ("p_WZmp_lipm", 2),
     ("a_WCoM_filtered", 2), ("foot_tilt", 2), ("foot_slip", 2),
     ("base_height", 1), ("fell", 1), ("num_contacts", 1), ("normal_force", 1),
-    ("polygon_margin_cop", 1),
+    ("polygon_margin_cop", 1), ("polygon_margin_zmp", 1),
 )
+MAX_POLYGON_VERTICES = 8
 SLICES = {}
 _i = 0
 for _name, _n in _FIELDS:
@@ -46,8 +47,8 @@ class BalanceMonitor(LeafSystem):
     Outputs: `balance` (vector, see SLICES), `p_WCoP`, `com_state` (6:
     p_WCoM, v_WCoM), `p_WZmp_lipm`, `foot_tilt_slip` (4: tilts [rad] l, r,
     slips [m] l, r), `fell`, `support_polygon` (abstract
-    Optional[SupportPolygon]), `contact_mask` (8: sole corners in contact,
-    l then r)."""
+    Optional[SupportPolygon]), `support_polygon_vertices` (16, NaN-padded,
+    for logs), `contact_mask` (8: sole corners in contact, l then r)."""
 
     def __init__(self, plant: MultibodyPlant, icub: IcubModel, config: BalanceConfig,
                  scene_graph=None):
@@ -92,10 +93,22 @@ class BalanceMonitor(LeafSystem):
             {self.all_state_ticket()})
         self.DeclareVectorOutputPort("fell", 1, self._slice_output("fell"),
                                      {self.all_state_ticket()})
+        self.DeclareVectorOutputPort(
+            "support_polygon_vertices", 2 * MAX_POLYGON_VERTICES, self._calc_vertices,
+            {self.all_state_ticket()})
         self.DeclareAbstractOutputPort(
             "support_polygon", lambda: Value[object](None),
             lambda ctx, out: out.set_value(ctx.get_abstract_state(self._poly).get_value()),
             {self.all_state_ticket()})
+
+    def _calc_vertices(self, ctx, out: BasicVector):
+        """Polygon vertices x0 y0 x1 y1 ... (CCW), NaN-padded, for logging."""
+        v = np.full(2 * MAX_POLYGON_VERTICES, np.nan)
+        poly = ctx.get_abstract_state(self._poly).get_value()
+        if poly is not None:
+            V = np.asarray(poly.vertices)[:MAX_POLYGON_VERTICES]
+            v[:V.size] = V.ravel()
+        out.SetFromVector(v)
 
     def _get(self, ctx, name):
         return ctx.get_discrete_state(self._x).value()[SLICES[name]]
@@ -181,9 +194,10 @@ class BalanceMonitor(LeafSystem):
                 poly = polygon.convex_hull(np.array(corners_in_contact))
             except polygon.DegeneratePolygonError:
                 poly = None
-        x[SLICES["polygon_margin_cop"]] = (
-            float(polygon.signed_distance(poly, x[SLICES["p_WCoP"]])) if poly is not None
-            else -np.inf)
+        for field_name, point in (("polygon_margin_cop", "p_WCoP"),
+                                  ("polygon_margin_zmp", "p_WZmp_lipm")):
+            x[SLICES[field_name]] = (float(polygon.signed_distance(poly, x[SLICES[point]]))
+                                     if poly is not None else -np.inf)
         state.get_mutable_abstract_state(self._poly).set_value(poly)
         state.get_mutable_discrete_state(self._mask).set_value(mask)
 

@@ -143,6 +143,8 @@ def MakeStandDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> B
     loggers = {
         "balance": LogVectorOutput(monitor.GetOutputPort("balance"), builder, period),
         "contact_mask": LogVectorOutput(monitor.GetOutputPort("contact_mask"), builder, period),
+        "support_polygon": LogVectorOutput(
+            monitor.GetOutputPort("support_polygon_vertices"), builder, period),
         "plant_state": LogVectorOutput(station.plant.get_state_output_port(), builder, period),
     }
     for name, logger in loggers.items():

@@ -1,0 +1,205 @@
+"""Plots of a teleoperation run, like the paper's figures.
+
+- fig5_zmp.png       ZMP (from the measured CoM motion, LIPM) and the
+                     corrector's ZMP against the support polygon (Fig. 5)
+- fig6_com.png       CoM desired (retargeted) vs stabilised (corrected) and
+                     measured (Fig. 6)
+- fig8_com_zmp.png   CoM and ZMP trajectories on the ground plane (Fig. 8)
+- fig9_joints.png    retargeted vs actual upper-body joint trajectories (Fig. 9)
+- contact_mode.png   contact mode, CoM and ZMP against the polygon (single support)
+
+`icub-teleop plot RUN_DIR` remakes them from a run's signals.npz.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .balance_monitor import SLICES as BAL
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _t(signals, name):
+    return signals[f"{name}.t"]
+
+
+def _polygon_outline(signals):
+    """The double-support polygon of the run's first contact sample, from the
+    logged polygon vertices (NaN-padded), or None."""
+    if "support_polygon" not in signals:
+        return None
+    V = signals["support_polygon"].T  # (N, 16): x0 y0 x1 y1 ...
+    for row in V:
+        pts = row.reshape(-1, 2)
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        if len(pts) >= 3:
+            return np.vstack([pts, pts[:1]])
+    return None
+
+
+def plot_zmp(signals, out: Path, title=""):
+    plt = _mpl()
+    b = signals["balance"].T
+    tb = _t(signals, "balance")
+    zmp_lipm = b[:, BAL["p_WZmp_lipm"]]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    ax = axes[0]
+    poly = _polygon_outline(signals)
+    if poly is not None:
+        ax.fill(poly[:, 0], poly[:, 1], color="0.85", label="support polygon")
+    ax.plot(zmp_lipm[:, 0], zmp_lipm[:, 1], color="tab:red", lw=1, label="ZMP (measured CoM, LIPM)")
+    if "zmp_corrector" in signals:
+        z = signals["zmp_corrector"].T
+        ax.plot(z[:, 0], z[:, 1], color="tab:blue", lw=1, label="ZMP of the corrector")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title("ZMP on the ground")
+    ax = axes[1]
+    margin = b[:, BAL["polygon_margin_zmp"]]
+    ax.plot(tb, np.where(np.isfinite(margin), margin, np.nan) * 1000, color="tab:red",
+            label="ZMP margin (LIPM)")
+    ax.plot(tb, np.where(np.isfinite(b[:, BAL["polygon_margin_cop"]]),
+                         b[:, BAL["polygon_margin_cop"]], np.nan) * 1000,
+            color="tab:green", lw=0.8, label="CoP margin")
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("distance inside the support polygon [mm]")
+    ax.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def plot_com(signals, out: Path, title=""):
+    plt = _mpl()
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    b = signals["balance"].T
+    for k, ax in enumerate(axes):
+        if "com_desired" in signals:
+            ax.plot(_t(signals, "com_desired"), signals["com_desired"][k], color="tab:red",
+                    label="desired (retargeted)")
+        if "com_corrected" in signals:
+            ax.plot(_t(signals, "com_corrected"), signals["com_corrected"][k], color="tab:blue",
+                    label="stabilised (ZMP corrector)")
+        ax.plot(_t(signals, "balance"), b[:, BAL["p_WCoM"]][:, k], color="tab:green", lw=0.8,
+                label="measured")
+        ax.set_ylabel(f"CoM {'xy'[k]} [m]")
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def plot_com_zmp(signals, out: Path, title=""):
+    plt = _mpl()
+    b = signals["balance"].T
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    poly = _polygon_outline(signals)
+    for ax, (label, data) in zip(axes, (("CoM", b[:, BAL["p_WCoM"]][:, :2]),
+                                        ("ZMP", b[:, BAL["p_WZmp_lipm"]]))):
+        if poly is not None:
+            ax.fill(poly[:, 0], poly[:, 1], color="0.85")
+        ax.plot(data[:, 0], data[:, 1], lw=1)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_title(f"{label} trajectory")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def plot_joints(signals, out: Path, joint_names, upper_idx, q_index, title=""):
+    plt = _mpl()
+    qd = signals["q_desired"]
+    td = _t(signals, "q_desired")
+    x = signals["plant_state"]
+    tx = _t(signals, "plant_state")
+    n = len(upper_idx)
+    cols = 4
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(14, 2.0 * rows), sharex=True)
+    for k, j in enumerate(upper_idx):
+        ax = axes.flat[k]
+        ax.plot(td, np.degrees(qd[j]), color="tab:red", lw=1, label="retargeted")
+        ax.plot(tx, np.degrees(x[q_index[j]]), color="tab:blue", lw=1, label="actual")
+        ax.set_title(joint_names[j], fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle(title + " (deg)")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def plot_contact_mode(signals, out: Path, title=""):
+    plt = _mpl()
+    if "contact_mode" not in signals:
+        return
+    b = signals["balance"].T
+    tb = _t(signals, "balance")
+    fig, axes = plt.subplots(3, 1, figsize=(9, 6.5), sharex=True)
+    axes[0].step(_t(signals, "contact_mode"), signals["contact_mode"][0], where="post")
+    axes[0].set_yticks([0, 1, 2], ["double", "left", "right"])
+    axes[0].set_ylabel("contact mode")
+    for k, ax in enumerate(axes[1:]):
+        ax.plot(tb, b[:, BAL["p_WCoM"]][:, k], label="CoM")
+        ax.plot(tb, b[:, BAL["p_WZmp_lipm"]][:, k], lw=0.8, label="ZMP (LIPM)")
+        if "support_polygon" in signals:
+            V = signals["support_polygon"].T.reshape(len(_t(signals, "support_polygon")), -1, 2)
+            with np.errstate(invalid="ignore"):
+                lo, hi = np.nanmin(V[:, :, k], axis=1), np.nanmax(V[:, :, k], axis=1)
+            ax.fill_between(_t(signals, "support_polygon"), lo, hi, color="0.85",
+                            label="polygon extent")
+        ax.set_ylabel(f"{'xy'[k]} [m]")
+        ax.legend(fontsize=7)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def make_plots(out_dir: Path, signals: dict, summary: dict, joint_names, upper_idx, q_index):
+    title = f"{summary.get('scenario', '')}" + (
+        "" if summary.get("zmp_correction", True) else " (no ZMP correction)")
+    out_dir = Path(out_dir)
+    plot_zmp(signals, out_dir / "fig5_zmp.png", title)
+    plot_com(signals, out_dir / "fig6_com.png", title)
+    plot_com_zmp(signals, out_dir / "fig8_com_zmp.png", title)
+    if "q_desired" in signals:
+        plot_joints(signals, out_dir / "fig9_joints.png", joint_names, upper_idx, q_index, title)
+    plot_contact_mode(signals, out_dir / "contact_mode.png", title)
+
+
+def cli_plot(args) -> int:
+    from .robot import JOINT_NAMES, joint_groups
+
+    run = Path(args.run_dir)
+    if not (run / "signals.npz").is_file():
+        raise FileNotFoundError(f"{run}: no signals.npz (is it a run folder?)")
+    signals = dict(np.load(run / "signals.npz"))
+    summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
+    upper = [JOINT_NAMES.index(n) for g in ("torso", "head", "left_arm", "right_arm")
+             for n in joint_groups()[g]]
+    q_index = summary.get("q_index") or list(range(7, 7 + 32))
+    make_plots(run, signals, summary, JOINT_NAMES, upper, q_index)
+    print(f"plots written to {run}")
+    return 0
