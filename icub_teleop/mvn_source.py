@@ -24,8 +24,6 @@ Modes
   mode; otherwise the age says nothing about simulated time.
 """
 
-from __future__ import annotations
-
 import math
 import time
 from dataclasses import dataclass
@@ -48,7 +46,8 @@ MODES = ("replay", "live")
 
 @dataclass
 class MvnSourceConfig:
-    """MvnSource settings (yaml_load_typed).
+    """MvnSource settings (yaml_load_typed; this module keeps real, not
+    postponed, annotations because Drake's YAML reads the field types).
 
     mode: "replay" (a loaded motion) or "live" (UDP stream).
     timeout_s: a sample older than this [s] is stale.
@@ -134,7 +133,7 @@ class MvnSource(LeafSystem):
             self._receiver.stop()
 
     # -- the latch
-    def _sample(self, t: float) -> _Latched:
+    def _sample(self, t: float) -> "_Latched":
         timeout = self.config.timeout_s
         if self._motion is not None and self.config.mode == "replay":
             m = self._motion
@@ -152,7 +151,7 @@ class MvnSource(LeafSystem):
         state.get_mutable_abstract_state(self._state_index).set_value(
             self._sample(context.get_time()))
 
-    def _latched(self, context: Context) -> _Latched:
+    def _latched(self, context: Context) -> "_Latched":
         return context.get_abstract_state(self._state_index).get_value()
 
     def _calc_frame(self, context: Context, output: AbstractValue) -> None:

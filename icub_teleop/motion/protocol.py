@@ -195,10 +195,13 @@ Payload = Union[PoseQuaternionItems, PoseEulerItems, JointAngleItems,
 
 @dataclass(frozen=True)
 class Datagram:
-    """A decoded datagram; payload is None for a message type skipped unread."""
+    """A decoded datagram; payload is None for a message type skipped unread.
+    digest: hash of the raw bytes (tells a duplicate from a different
+    datagram with the same counters)."""
 
     header: DatagramHeader
     payload: Optional[Payload]
+    digest: int = 0
 
     @property
     def known(self) -> bool:
@@ -236,14 +239,17 @@ class StreamStats:
     rejected: malformed datagrams by DatagramError reason.
     unknown_type: well-formed datagrams of a message type not decoded (skipped).
     samples: complete samples emitted.
-    out_of_order: datagrams of a sample older than the newest emitted one,
-      dropped (that sample was counted lost).
-    duplicates: datagrams received twice, dropped.
+    out_of_order: datagrams of a sample older than the newest emitted one
+      (or different bytes under a finished sample's counters), dropped; that
+      sample was counted lost.
+    duplicates: datagrams received twice (same bytes), dropped.
     lost: sample counters skipped between consecutive emitted samples.
     restarts: sender restarts detected (counter went back and stayed back).
     other_character: datagrams of a character that is not the selected one.
     incomplete: samples abandoned with some but not all required parts.
-    bad_samples: assembled samples rejected, by reason (missing_segments, ...).
+    bad_samples: samples or parts rejected at assembly, by reason
+      (missing_segments, duplicate_segments, missing_joints, duplicate_joints,
+      inconsistent_part, conflicting_part).
     late_parts: parts of an already finished sample (e.g. a time code after
       its sample completed), ignored.
     """
@@ -322,6 +328,10 @@ def encode_message(message_type: int, items: np.ndarray | bytes,
     if isinstance(items, (bytes, bytearray)):
         chunks = [(1, bytes(items))]
     else:
+        # Always big-endian on the wire (numpy may hand back native order,
+        # e.g. after np.concatenate of structured arrays).
+        dtype = _ITEM_DTYPES.get(message_type, items.dtype.newbyteorder(">"))
+        items = np.asarray(items).astype(dtype, copy=False)
         size = items.dtype.itemsize
         per = min(MAX_ITEMS_PER_DATAGRAM, max_payload // size)
         if per < 1:
@@ -496,7 +506,12 @@ def decode_datagram(data: bytes) -> Datagram:
     h = decode_header(data)
     mt = h.message_type
     if mt not in KNOWN_MESSAGE_TYPES:
-        return Datagram(h, None)
+        return Datagram(h, None, hash(data))
+    return dataclasses.replace(_decode_known(h, data), digest=hash(data))
+
+
+def _decode_known(h: DatagramHeader, data: bytes) -> Datagram:
+    mt = h.message_type
     if h.num_body_segments != NUM_SEGMENTS:
         raise DatagramError("segment_count", f"{h.num_body_segments} body segments,"
                             f" expected {NUM_SEGMENTS}")
@@ -566,11 +581,13 @@ class _Parts:
         self.num_datagrams = 0
 
     def add(self, dg: Datagram) -> str:
-        """"ok", "duplicate" or "inconsistent" (split indices disagree)."""
+        """"ok", "duplicate" (the same bytes again), "conflict" (another
+        datagram with the same counters) or "inconsistent" (split indices
+        disagree)."""
         h = dg.header
         parts = self.by_type.setdefault(h.message_type, {})
         if h.datagram_index in parts:
-            return "duplicate"
+            return "duplicate" if parts[h.datagram_index].digest == dg.digest else "conflict"
         last = self.last_index.get(h.message_type)
         if h.is_last:
             if last is not None or any(i > h.datagram_index for i in parts):
@@ -589,18 +606,20 @@ class _Parts:
     def complete(self, required: frozenset[int]) -> bool:
         return all(self.has(t) for t in required)
 
-    def keys(self) -> set[tuple[int, int]]:
-        return {(t, i) for t, parts in self.by_type.items() for i in parts}
+    def digests(self) -> dict[tuple[int, int], int]:
+        return {(t, i): d.digest for t, parts in self.by_type.items()
+                for i, d in parts.items()}
 
     def payloads(self, message_type: int) -> list:
         parts = self.by_type[message_type]
         return [parts[i].payload for i in sorted(parts)]
 
     def header(self) -> DatagramHeader:
-        for t in (POSE_QUATERNION, JOINT_ANGLES, CENTER_OF_MASS):
+        """The header of the first complete message (pose first)."""
+        for t in (POSE_QUATERNION, JOINT_ANGLES, CENTER_OF_MASS, TIME_CODE, *self.by_type):
             if self.has(t):
                 return self.by_type[t][0].header
-        return next(iter(next(iter(self.by_type.values())).values())).header
+        raise _SampleError("no_complete_message")
 
 
 def _frame_from_parts(parts: _Parts, sample_counter: int) -> HumanFrame:
@@ -642,14 +661,124 @@ def _frame_from_parts(parts: _Parts, sample_counter: int) -> HumanFrame:
                       foot_contacts=None, index=int(sample_counter))
 
 
+class _CharacterStream:
+    """Assembly state of one character's stream (see SampleAssembler)."""
+
+    def __init__(self, owner: "SampleAssembler"):
+        self.owner = owner
+        self.newest: Optional[int] = None
+        self.pending: dict[int, _Parts] = {}
+        self.behind: dict[int, _Parts] = {}
+        self.finished: OrderedDict[int, dict[tuple[int, int], int]] = OrderedDict()
+
+    def push(self, dg: Datagram, arrival_time: Optional[float]) -> list[StreamSample]:
+        h = dg.header
+        st = self.owner.stats
+        c = h.sample_counter
+        key = (h.message_type, h.datagram_index)
+        finished = self.finished.get(c)
+        if finished is not None:
+            seen = finished.get(key)
+            if seen is None:
+                finished[key] = dg.digest
+                st.late_parts += 1
+                return []
+            if seen == dg.digest:
+                st.duplicates += 1
+                return []
+            # Same counters, other content: a restarted sender, or junk.
+            return self._push_behind(dg, arrival_time)
+        if self.newest is not None and c < self.newest:
+            return self._push_behind(dg, arrival_time)
+        parts = self.pending.get(c)
+        if parts is None:
+            if len(self.pending) >= self.owner.max_pending:
+                del self.pending[next(iter(self.pending))]
+                st.incomplete += 1
+            parts = self.pending[c] = _Parts(arrival_time)
+        result = parts.add(dg)
+        if result == "duplicate":
+            st.duplicates += 1
+            return []
+        if result in ("inconsistent", "conflict"):
+            st.count_bad_sample("inconsistent_part" if result == "inconsistent"
+                                else "conflicting_part")
+            return []
+        if parts.complete(self.owner.required):
+            return self._finish(c, arrival_time)
+        return []
+
+    def _push_behind(self, dg: Datagram, arrival_time: Optional[float]) -> list[StreamSample]:
+        st = self.owner.stats
+        required = self.owner.required
+        c = dg.header.sample_counter
+        parts = self.behind.get(c)
+        if parts is None:
+            if len(self.behind) >= self.owner.max_pending:
+                del self.behind[next(iter(self.behind))]
+            parts = self.behind[c] = _Parts(arrival_time)
+        result = parts.add(dg)
+        if result == "duplicate":
+            st.duplicates += 1
+            return []
+        st.out_of_order += 1
+        if result != "ok":
+            return []
+        complete = [k for k, p in self.behind.items() if p.complete(required)]
+        if len(complete) < self.owner.restart_samples:
+            return []
+        # The sender restarted: what arrived behind is the new stream.
+        st.restarts += 1
+        st.out_of_order -= sum(p.num_datagrams for p in self.behind.values())
+        st.incomplete += len(self.pending)
+        behind = dict(sorted(self.behind.items()))
+        self.newest = None
+        self.behind = {}
+        self.finished.clear()
+        self.pending = behind
+        out: list[StreamSample] = []
+        for k in list(behind):
+            p = self.pending.get(k)
+            if p is not None and p.complete(required):
+                out += self._finish(k, arrival_time)
+        return out
+
+    def _finish(self, c: int, arrival_time: Optional[float]) -> list[StreamSample]:
+        st = self.owner.stats
+        parts = self.pending.pop(c)
+        self.finished[c] = parts.digests()
+        while len(self.finished) > self.owner.history:
+            self.finished.popitem(last=False)
+        try:
+            frame = _frame_from_parts(parts, c)
+        except _SampleError as e:
+            st.count_bad_sample(e.reason)
+            return []
+        if self.newest is not None and c > self.newest + 1:
+            st.lost += c - self.newest - 1
+        self.newest = c
+        for k in [k for k in self.pending if k < c]:
+            del self.pending[k]
+            st.incomplete += 1
+        self.behind.clear()
+        st.samples += 1
+        clock = parts.payloads(TIME_CODE)[0].seconds if parts.has(TIME_CODE) else None
+        h = parts.header()
+        return [StreamSample(frame=frame, sample_counter=c, character_id=h.character_id,
+                             time_code_ms=h.time_code_ms, clock_time_s=clock,
+                             first_arrival_time=parts.first_arrival,
+                             arrival_time=arrival_time)]
+
+
 class SampleAssembler:
     """Reassembles decoded datagrams into complete samples.
 
     Parts are keyed by (character ID, sample counter, message type, datagram
     index); a sample is emitted as soon as every message of `required_types`
     has all its datagrams. Rules (counted in `stats`, see StreamStats):
-    - character_id: only that character is accepted; None accepts the first
-      character seen and then sticks to it.
+    - character_id: only that character is accepted. None: every character
+      is assembled until one completes a sample; from then on only that one
+      is accepted (so one stray datagram cannot capture the filter).
     - a datagram of a finished sample: a duplicate if seen before, else a
       late part; of an unfinished sample older than the newest emitted one:
       out of order, dropped. Emitting counter c after n counts c - n - 1 lost.
@@ -657,11 +786,14 @@ class SampleAssembler:
       the newest emitted one with none emitted meanwhile, the sender has
       restarted its counter: the state resets and those samples are emitted
       in order (their datagrams are then no longer counted out of order).
-      A single stray old datagram never triggers a reset.
-    - at most `max_pending` unfinished samples are kept (the oldest-started
-      is abandoned, counted incomplete); `history` finished counters are
-      remembered for duplicate detection.
+      A single stray old datagram never triggers a reset. (A restart whose
+      new counter lands ahead of the old one is seen as lost samples.)
+    - at most `max_pending` unfinished samples are kept per character (the
+      oldest-started is abandoned, counted incomplete); `history` finished
+      counters are remembered for duplicate detection.
     """
+
+    MAX_CANDIDATE_CHARACTERS = 8
 
     def __init__(self, character_id: Optional[int] = None,
                  required_types: Iterable[int] = REQUIRED_FOR_FRAME, *,
@@ -678,124 +810,42 @@ class SampleAssembler:
         self.history = max(1, history)
         self.stats = stats if stats is not None else StreamStats()
         self._character: Optional[int] = character_id
-        self.reset()
+        self._streams: dict[int, _CharacterStream] = {}
 
     def reset(self) -> None:
         """Forget the stream (keeps the counters and the character accepted)."""
-        self._newest: Optional[int] = None
-        self._pending: dict[int, _Parts] = {}
-        self._behind: dict[int, _Parts] = {}
-        self._finished: OrderedDict[int, set[tuple[int, int]]] = OrderedDict()
+        self._streams.clear()
 
     @property
     def character_id(self) -> Optional[int]:
-        """The character accepted (None until the first datagram when unfiltered)."""
+        """The character accepted (None until one completes a sample when
+        unfiltered)."""
         return self._character
 
     @property
     def newest_counter(self) -> Optional[int]:
-        return self._newest
+        s = self._streams.get(self._character) if self._character is not None else None
+        return None if s is None else s.newest
 
     def push(self, dg: Datagram, arrival_time: Optional[float] = None) -> list[StreamSample]:
         """Feed one decoded datagram; returns the samples it completes (usually
         none or one, several after a restart), oldest first."""
         if dg.payload is None:
             return []
-        h = dg.header
-        st = self.stats
-        if self._character is None:
-            self._character = h.character_id
-        elif h.character_id != self._character:
-            st.other_character += 1
+        char = dg.header.character_id
+        if self._character is not None and char != self._character:
+            self.stats.other_character += 1
             return []
-        c = h.sample_counter
-        key = (h.message_type, h.datagram_index)
-        finished = self._finished.get(c)
-        if finished is not None:
-            if key in finished:
-                st.duplicates += 1
-            else:
-                finished.add(key)
-                st.late_parts += 1
-            return []
-        if self._newest is not None and c < self._newest:
-            return self._push_behind(dg, arrival_time)
-        parts = self._pending.get(c)
-        if parts is None:
-            if len(self._pending) >= self.max_pending:
-                del self._pending[next(iter(self._pending))]
-                st.incomplete += 1
-            parts = self._pending[c] = _Parts(arrival_time)
-        result = parts.add(dg)
-        if result == "duplicate":
-            st.duplicates += 1
-            return []
-        if result == "inconsistent":
-            st.count_bad_sample("inconsistent_split")
-            return []
-        if parts.complete(self.required):
-            return self._finish(c, arrival_time)
-        return []
-
-    def _push_behind(self, dg: Datagram, arrival_time: Optional[float]) -> list[StreamSample]:
-        st = self.stats
-        c = dg.header.sample_counter
-        parts = self._behind.get(c)
-        if parts is None:
-            if len(self._behind) >= self.max_pending:
-                del self._behind[next(iter(self._behind))]
-            parts = self._behind[c] = _Parts(arrival_time)
-        result = parts.add(dg)
-        if result == "duplicate":
-            st.duplicates += 1
-            return []
-        st.out_of_order += 1
-        if result != "ok":
-            return []
-        complete = [k for k, p in self._behind.items() if p.complete(self.required)]
-        if len(complete) < self.restart_samples:
-            return []
-        # The sender restarted: what arrived behind is the new stream.
-        st.restarts += 1
-        st.out_of_order -= sum(p.num_datagrams for p in self._behind.values())
-        st.incomplete += len(self._pending)
-        behind = self._behind
-        self.reset()
-        self._pending = dict(sorted(behind.items()))
-        out: list[StreamSample] = []
-        for k in list(self._pending):
-            p = self._pending.get(k)
-            if p is not None and p.complete(self.required):
-                out += self._finish(k, arrival_time)
+        stream = self._streams.get(char)
+        if stream is None:
+            if len(self._streams) >= self.MAX_CANDIDATE_CHARACTERS:
+                del self._streams[next(iter(self._streams))]
+            stream = self._streams[char] = _CharacterStream(self)
+        out = stream.push(dg, arrival_time)
+        if out and self._character is None:
+            self._character = char
+            self._streams = {char: stream}
         return out
-
-    def _finish(self, c: int, arrival_time: Optional[float]) -> list[StreamSample]:
-        st = self.stats
-        parts = self._pending.pop(c)
-        self._finished[c] = parts.keys()
-        while len(self._finished) > self.history:
-            self._finished.popitem(last=False)
-        try:
-            frame = _frame_from_parts(parts, c)
-        except _SampleError as e:
-            st.count_bad_sample(e.reason)
-            return []
-        if self._newest is not None and c > self._newest + 1:
-            st.lost += c - self._newest - 1
-        self._newest = c
-        for k in [k for k in self._pending if k < c]:
-            del self._pending[k]
-            st.incomplete += 1
-        self._behind.clear()
-        st.samples += 1
-        clock = None
-        if parts.has(TIME_CODE):
-            clock = parts.payloads(TIME_CODE)[0].seconds
-        h = parts.header()
-        return [StreamSample(frame=frame, sample_counter=c, character_id=h.character_id,
-                             time_code_ms=h.time_code_ms, clock_time_s=clock,
-                             first_arrival_time=parts.first_arrival,
-                             arrival_time=arrival_time)]
 
 
 class StreamDecoder:
