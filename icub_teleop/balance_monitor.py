@@ -3,7 +3,11 @@
 At a fixed period it reads the plant state and contact results and latches:
 - the centre of pressure of the feet's contact forces, p_WCoP (xy) [m],
 - the support polygon: convex hull of the sole corner points that carry a
-  normal force above a threshold (None when fewer than three corners do),
+  normal force above a threshold (None when fewer than three corners do);
+  this is the physical criterion the runs are judged by,
+- the feet polygon: hull of the whole soles of the feet that touch the
+  ground (what a controller plans with: it does not collapse when a foot
+  rocks onto an edge),
 - the CoM position and velocity, p_WCoM, v_WCoM [m, m/s],
 - the ZMP of the measured CoM motion under the LIPM,
   p_WZmp = p_CoM - (h / g) a_CoM, with a_CoM a low-passed finite difference,
@@ -47,7 +51,9 @@ class BalanceMonitor(LeafSystem):
     Outputs: `balance` (vector, see SLICES), `p_WCoP`, `com_state` (6:
     p_WCoM, v_WCoM), `p_WZmp_lipm`, `foot_tilt_slip` (4: tilts [rad] l, r,
     slips [m] l, r), `fell`, `support_polygon` (abstract
-    Optional[SupportPolygon]), `support_polygon_vertices` (16, NaN-padded,
+    Optional[SupportPolygon]), `feet_polygon` (abstract: hull of the whole
+    sole rectangles of the feet touching the ground — the ZMP corrector's
+    polygon, robust to a foot rocking on an edge), `support_polygon_vertices` (16, NaN-padded,
     for logs), `contact_mask` (8: sole corners in contact, l then r)."""
 
     def __init__(self, plant: MultibodyPlant, icub: IcubModel, config: BalanceConfig,
@@ -70,6 +76,7 @@ class BalanceMonitor(LeafSystem):
             "contact_results", Value(ContactResults()))
         self._x = self.DeclareDiscreteState(STATE_SIZE)
         self._poly = self.DeclareAbstractState(Value[object](None))
+        self._feet_poly = self.DeclareAbstractState(Value[object](None))
         self._mask = self.DeclareDiscreteState(8)
         # start poses of the soles (xy of origin), base height; set at init
         self._start = self.DeclareDiscreteState(5)
@@ -93,6 +100,10 @@ class BalanceMonitor(LeafSystem):
             {self.all_state_ticket()})
         self.DeclareVectorOutputPort("fell", 1, self._slice_output("fell"),
                                      {self.all_state_ticket()})
+        self.DeclareAbstractOutputPort(
+            "feet_polygon", lambda: Value[object](None),
+            lambda ctx, out: out.set_value(ctx.get_abstract_state(self._feet_poly).get_value()),
+            {self.all_state_ticket()})
         self.DeclareVectorOutputPort(
             "support_polygon_vertices", 2 * MAX_POLYGON_VERTICES, self._calc_vertices,
             {self.all_state_ticket()})
@@ -160,9 +171,20 @@ class BalanceMonitor(LeafSystem):
         x[SLICES["foot_slip"]] = slips
 
         # contact forces on the feet
-        results = self._contacts_in.Eval(context)
         f_total, m_xy = 0.0, np.zeros(2)
         p_WC_all = [X.multiply(self._icub.p_SC.T).T for X in X_WS]  # (4,3) per foot
+        if not self._contacts_in.HasValue(context):
+            # kinematic mode (no contact model): the corners on the ground are
+            # in contact; the CoP is the LIPM ZMP (the only estimate there is).
+            for foot in range(2):
+                for c in range(4):
+                    if p_WC_all[foot][c, 2] < cfg.kinematic_contact_height_m:
+                        mask[4 * foot + c] = 1
+                        corners_in_contact.append(p_WC_all[foot][c, :2])
+            f_total = plant.CalcTotalMass(ctx) * GRAVITY
+            m_xy = f_total * x[SLICES["p_WZmp_lipm"]]
+        results = (self._contacts_in.Eval(context) if self._contacts_in.HasValue(context)
+                   else ContactResults())
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
             a_idx, b_idx = info.bodyA_index(), info.bodyB_index()
@@ -199,6 +221,15 @@ class BalanceMonitor(LeafSystem):
             x[SLICES[field_name]] = (float(polygon.signed_distance(poly, x[SLICES[point]]))
                                      if poly is not None else -np.inf)
         state.get_mutable_abstract_state(self._poly).set_value(poly)
+        # the whole sole rectangles of the feet touching the ground
+        feet = [k for k in range(2) if mask[4 * k:4 * k + 4].any()]
+        feet_poly = None
+        if feet:
+            try:
+                feet_poly = polygon.convex_hull(np.vstack([p_WC_all[k][:, :2] for k in feet]))
+            except polygon.DegeneratePolygonError:
+                feet_poly = None
+        state.get_mutable_abstract_state(self._feet_poly).set_value(feet_poly)
         state.get_mutable_discrete_state(self._mask).set_value(mask)
 
         h = self._base.EvalPoseInWorld(ctx).translation()[2]

@@ -221,7 +221,9 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
             built.visualizer.StartRecording(False)
         simulator.Initialize()
         wall0 = time.perf_counter()
-        t_end = scenario.duration_s
+        t_end = scenario.duration_s or built.extras.get("auto_duration_s", 0.0)
+        if not t_end > 0:
+            raise ValueError(f"scenario {scenario.name}: duration 0 needs a recording")
         chunk = 0.25
         last_print = 0.0
         while simulator.get_context().get_time() < t_end - 1e-9:

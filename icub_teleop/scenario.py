@@ -17,7 +17,12 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
 from pydrake.visualization import VisualizationConfig
 
+from .diff_ik_controller import DifferentialIkConfig, validate_config
+from .meshcat_viz import TeleopVisualizerConfig
+from .mvn_source import MvnSourceConfig
 from .paths import diagrams_dir
+from .retargeting import RetargetingConfig
+from .zmp import ZmpCorrectorConfig
 
 
 class ScenarioError(ValueError):
@@ -58,6 +63,7 @@ class BalanceConfig:
     fall_foot_tilt_deg: float = 20.0  # a foot tilted past this
     contact_force_threshold_n: float = 1.0  # a corner point is "in contact" above it
     lipm_zmp_filter_hz: float = 20.0  # low-pass of the measured-CoM LIPM ZMP
+    kinematic_contact_height_m: float = 0.005  # kinematic mode: corner "in contact" below
 
 
 @dataclass
@@ -70,15 +76,40 @@ class LogConfig:
 
 
 @dataclass
+class MotionInput:
+    """Where the operator's motion comes from.
+
+    source: a path (.mvnx, .bvh, a YARP-dump folder), `synthetic:NAME` (the
+      built-in synthetic operator) or `udp://HOST:PORT` (live MVN stream).
+    height_m, rate_hz: the synthetic operator's body height and sample rate.
+    fault: fault injection into the replayed samples (icub_teleop.motion.faults
+      spec, e.g. "nan=0.01,jump=0.005"); "" = none.
+    hold_start_s: the motion starts after this lead-in [s] (the robot holds
+      the start posture while the simulation settles).
+    """
+
+    source: str = "synthetic:squat"
+    height_m: float = 1.75
+    rate_hz: float = 240.0
+    fault: str = ""
+    hold_start_s: float = 0.5
+
+    @property
+    def is_live(self) -> bool:
+        return self.source.startswith("udp://")
+
+
+@dataclass
 class Scenario:
     """One experiment. `mode` is "stand" (PD holds the start posture) or
-    "teleop" (the whole retargeting diagram)."""
+    "teleop" (the whole retargeting diagram). `kinematic` (teleop only): no
+    physics, the controller integrates its own model (fast retargeting)."""
 
     name: str = "stand"
     description: str = ""
     mode: str = "stand"
     robot: str = "iCubNancy01"
-    duration_s: float = 5.0
+    duration_s: float = 5.0  # [s]; 0 (teleop replay): the whole motion + lead-in + 0.5 s
     initial_base_height_offset_m: float = 0.0  # > 0 drops the robot from that high
     plant_config: MultibodyPlantConfig = field(default_factory=_default_plant_config)
     simulator_config: SimulatorConfig = field(default_factory=_default_simulator_config)
@@ -86,18 +117,57 @@ class Scenario:
     balance: BalanceConfig = field(default_factory=BalanceConfig)
     log: LogConfig = field(default_factory=LogConfig)
     pushes: list[Push] = field(default_factory=list)
+    kinematic: bool = False
+    requires_input: bool = False  # the scenario needs --input (e.g. replay)
+    motion: MotionInput = field(default_factory=MotionInput)
+    mvn_source: MvnSourceConfig = field(default_factory=MvnSourceConfig)
+    retargeting: RetargetingConfig = field(default_factory=RetargetingConfig)
+    zmp: ZmpCorrectorConfig = field(default_factory=ZmpCorrectorConfig)
+    controller: DifferentialIkConfig = field(default_factory=DifferentialIkConfig)
+    visualizer: TeleopVisualizerConfig = field(default_factory=TeleopVisualizerConfig)
+
+    def apply_cli(self, args) -> None:
+        """--input, --no-zmp-correction, --kinematic, --fault."""
+        if getattr(args, "input", None):
+            self.motion.source = args.input
+            self.requires_input = False
+            if self.motion.is_live:
+                self.mvn_source.mode = "live"
+            elif self.mvn_source.mode == "live":
+                self.mvn_source.mode = "replay"
+        if getattr(args, "no_zmp_correction", False):
+            self.zmp.enabled = False
+        if getattr(args, "kinematic", False):
+            self.kinematic = True
+        if getattr(args, "fault", None):
+            self.motion.fault = args.fault
+        if self.mode == "teleop" and self.requires_input:
+            raise ScenarioError(f"scenario {self.name} needs --input PATH (an .mvnx, "
+                                ".bvh or YARP-dump folder, or udp://HOST:PORT)")
+        self.validate()
 
     def validate(self) -> None:
         if self.mode not in ("stand", "teleop"):
             raise ScenarioError(f"scenario {self.name}: mode must be stand or teleop, "
                                 f"got {self.mode!r}")
-        if not self.duration_s > 0:
-            raise ScenarioError(f"scenario {self.name}: duration_s must be > 0")
+        if not (self.duration_s > 0 or (self.duration_s == 0 and self.mode == "teleop"
+                                        and not self.motion.is_live)):
+            raise ScenarioError(f"scenario {self.name}: duration_s must be > 0 (or 0 for "
+                                "'the whole recording' in a replayed teleop scenario)")
         if not self.plant_config.time_step > 0:
             raise ScenarioError(f"scenario {self.name}: plant_config.time_step must be > 0 "
                                 "(the plant is discrete)")
         if self.balance.period_s <= 0 or self.log.period_s <= 0:
             raise ScenarioError(f"scenario {self.name}: periods must be > 0")
+        if self.kinematic and self.mode != "teleop":
+            raise ScenarioError(f"scenario {self.name}: kinematic mode needs mode: teleop")
+        try:
+            self.mvn_source.validate()
+            self.retargeting.validate()
+            self.zmp.validate()
+            validate_config(self.controller, f"scenario {self.name}: controller")
+        except ValueError as e:
+            raise ScenarioError(str(e)) from None
 
 
 def scenario_names() -> list[str]:

@@ -3,7 +3,7 @@ contact (SAP, discrete), starting in its start posture. Every scenario builds
 on it; the teleoperation diagram adds the controllers around it.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
@@ -23,6 +23,7 @@ class Station:
     icub: IcubModel
     posture: StartPosture
     X_WB_start: RigidTransform  # the base pose the simulation starts from
+    extras: dict = field(default_factory=dict)  # e.g. kinematic mode's pose system
 
 
 def AddIcubStation(builder: DiagramBuilder, plant_config: MultibodyPlantConfig,
