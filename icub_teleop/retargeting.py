@@ -1,0 +1,894 @@
+"""Human -> iCub retargeting: the math of the paper's §IV-A to §IV-C
+(eq. 2-11) and the contact mode, as plain functions and small classes.
+`RetargetingMapper` (retargeting_mapper.py) runs it as a Drake system.
+
+Joint angles (eq. 2-3). `models/joint_map.yaml` says which MVN joint angle
+components feed each iCub joint, with which sign; the map is compiled into a
+(32, 66) matrix A so that
+
+    q_R = clamp(q_start_R + A wrap(q_H - q_start_H), q_lower, q_upper)
+
+with q_H the 22 x 3 MVN angles flattened (joint-major, x y z), wrap() into
+(-pi, pi], q_start_H the human's start frame (the calibration frame when it
+carries joint angles, else the first frame: `RetargetingConfig.human_start`)
+and q_start_R the robot start posture. Clamping is counted per joint.
+
+CoM (eq. 4-7). The human's feet are the sole-centre stand-ins
+`foot_points()`: the midpoint of the MVN Foot segment origin (the ankle
+joint, ~0.05 H above the sole) and the Toe segment origin (the ball of the
+foot), projected on the ground. The ankle alone sits at the back of the foot;
+the midpoint is within ~1 cm of the middle of the sole, the point the robot's
+sole centre stands for. o is the human CoM's normalised position along the
+left->right foot line (eq. 4), rebuilt on the robot's foot line (eq. 5); the
+CoM's signed distance from that line along the forward normal is mapped from
+the human's back/forward range onto the robot's (eq. 6-7) and clamped. The
+robot's range is where its support polygon (both sole rectangles at the start
+posture, shrunk by a safety margin) crosses the forward normal through the
+eq. (5) point; the human's comes from config (heel and toes behind/ahead of
+the ankle for a reference pelvis height, scaled by the operator's), minus the
+measured ankle -> stand-in offset so that it is relative to the same line.
+`ComConfig.orthogonal_reference = "start"` anchors the map at the start instead
+(the start CoM maps onto the robot's start CoM; same range ends).
+
+Floating base (eq. 8-11). The robot's base is `root_link`: the floating body
+of iCub's URDF and the plant, the waist link the hips hang from, i.e. the
+counterpart of the MVN Pelvis (base of the human's kinematic tree; hip joints
+are its children). The paper's base task is a task on its height and
+orientation. Height: z_R = z_R,start + alpha (h_H - h_H,start), with
+alpha = h_R / h_H the ratio of the robot's base height (root_link above the
+soles in the start posture) to the operator's pelvis height in N-pose (eq. 10;
+the paper's eq. 9 is written the other way round, eq. 10 fixes the meaning).
+Orientation: the pelvis rotation since the start, R_start^T R_now, expressed
+in the human's start heading frame (pelvis yaw only, z up) as roll, pitch,
+yaw about its forward, left and up axes, clamped, then applied about the
+robot's start heading frame to root_link's start orientation. root_link's own
+x axis points backward (its URDF frame), so the output roll/pitch/yaw are
+Drake RollPitchYaw angles of root_link in world, yaw near pi at start and
+kept continuous around it.
+
+Contact mode: double / left / right support, from the source's foot-contact
+flags when it has them, else from each foot's height above the lower foot
+(relative to the start frame) and speed, with hysteresis and a minimum dwell.
+Only an output for now (the stack acts in double support).
+
+Bad frames (non-finite values, non-unit pelvis quaternion, joint angles
+outside (-pi, pi], coincident feet, absurd positions, wrong shapes) are
+rejected and counted; the last good output is held.
+"""
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional, Union
+
+import numpy as np
+from pydrake.common.yaml import yaml_load_typed
+
+from . import polygon
+from .motion.model import (
+    JOINT_INDEX as MVN_JOINT_INDEX,
+    NUM_JOINTS as MVN_NUM_JOINTS,
+    NUM_SEGMENTS as MVN_NUM_SEGMENTS,
+    SEGMENT_INDEX,
+    HumanFrame,
+    HumanMotion,
+)
+from .motion.rotations import quat_to_matrix, rot_x, rot_y, rot_z, rpy_from_matrix
+from .paths import models_dir
+from .robot import GROUPS, JOINT_NAMES, joint_groups
+
+PathLike = Union[str, Path]
+
+AXES = {"x": 0, "y": 1, "z": 2}
+NUM_HUMAN_Q = 3 * MVN_NUM_JOINTS  # 66
+HUMAN_START_MODES = ("calibration", "first_frame")
+ORTHOGONAL_REFERENCES = ("feet_line", "start")
+
+# contact_mode output values
+DOUBLE_SUPPORT, LEFT_SUPPORT, RIGHT_SUPPORT = 0, 1, 2
+CONTACT_MODE_NAMES = ("double", "left", "right")
+
+_FOOT = (SEGMENT_INDEX["LeftFoot"], SEGMENT_INDEX["RightFoot"])
+_TOE = (SEGMENT_INDEX["LeftToe"], SEGMENT_INDEX["RightToe"])
+_PELVIS = SEGMENT_INDEX["Pelvis"]
+# MVN Euler angles are within (-pi, pi] (|x| <= pi/2); beyond this a frame is corrupt.
+_MAX_ABS_ANGLE = math.pi + 1e-6
+_QUAT_NORM_TOL = 1e-2
+_MIN_FOOT_SEPARATION_M = 0.01
+
+
+# ---------------------------------------------------------------------------
+# Joint map (models/joint_map.yaml)
+# ---------------------------------------------------------------------------
+@dataclass
+class JointSource:
+    """One MVN joint angle component feeding an iCub joint: joint (MVN name),
+    axis ("x", "y" or "z"), sign (+1 or -1)."""
+
+    joint: str = ""
+    axis: str = "z"
+    sign: float = 1.0
+
+
+@dataclass
+class JointMapEntry:
+    """An iCub joint: the sum of its sources; stack = the controller's stack
+    tracks it (torso, neck, arms), else it is retargeted for logs only (legs)."""
+
+    sources: list[JointSource] = field(default_factory=list)
+    stack: bool = True
+
+
+@dataclass
+class JointMapConfig:
+    """models/joint_map.yaml, typed: iCub joint name -> entry."""
+
+    joints: dict[str, JointMapEntry] = field(default_factory=dict)
+
+
+class JointMapError(ValueError):
+    """A joint map names an unknown joint or axis, or a sign other than +-1."""
+
+
+@dataclass(frozen=True)
+class JointMap:
+    """A compiled joint map, robot joints in robot.JOINT_NAMES order.
+
+    A: (32, 66) dq_R = A dq_H, dq_H the MVN angles flattened (joint-major).
+    mapped: (32,) bool, the joint has sources. stack: (32,) bool, the
+    controller tracks it.
+    """
+
+    A: np.ndarray
+    mapped: np.ndarray
+    stack: np.ndarray
+    config: JointMapConfig
+    source: str = ""
+
+    @staticmethod
+    def from_config(cfg: JointMapConfig, source: str = "joint map") -> "JointMap":
+        A = np.zeros((len(JOINT_NAMES), NUM_HUMAN_Q))
+        stack = np.zeros(len(JOINT_NAMES), dtype=bool)
+        for name, entry in cfg.joints.items():
+            if name not in JOINT_NAMES:
+                raise JointMapError(f"{source}: unknown iCub joint {name!r}")
+            i = JOINT_NAMES.index(name)
+            stack[i] = bool(entry.stack)
+            for s in entry.sources:
+                if s.joint not in MVN_JOINT_INDEX:
+                    raise JointMapError(f"{source}: {name}: unknown MVN joint {s.joint!r}")
+                if s.axis not in AXES:
+                    raise JointMapError(f"{source}: {name}: axis must be x, y or z, got {s.axis!r}")
+                if s.sign not in (1.0, -1.0):
+                    raise JointMapError(f"{source}: {name}: sign must be +1 or -1, got {s.sign}")
+                k = 3 * MVN_JOINT_INDEX[s.joint] + AXES[s.axis]
+                if A[i, k] != 0.0:
+                    raise JointMapError(f"{source}: {name}: {s.joint}.{s.axis} listed twice")
+                A[i, k] = s.sign
+        mapped = np.any(A != 0.0, axis=1)
+        for arr in (A, mapped, stack):
+            arr.setflags(write=False)
+        return JointMap(A=A, mapped=mapped, stack=stack & mapped, config=cfg, source=source)
+
+    def sources_of(self, joint: str) -> list[tuple[str, str, float]]:
+        """[(MVN joint, axis, sign)] feeding an iCub joint."""
+        e = self.config.joints.get(joint)
+        return [] if e is None else [(s.joint, s.axis, s.sign) for s in e.sources]
+
+
+def joint_map_path() -> Path:
+    return models_dir() / "joint_map.yaml"
+
+
+def load_joint_map(path: Optional[PathLike] = None) -> JointMap:
+    """Read and compile models/joint_map.yaml (or `path`)."""
+    path = Path(path) if path else joint_map_path()
+    cfg = yaml_load_typed(schema=JointMapConfig, filename=str(path))
+    return JointMap.from_config(cfg, source=str(path))
+
+
+# ---------------------------------------------------------------------------
+# Config
+# ---------------------------------------------------------------------------
+@dataclass
+class ComConfig:
+    """CoM mapping (eq. 4-7).
+
+    human_heel_back_m / human_toe_front_m: how far the operator's CoM may go
+      behind / ahead of the ankle [m] (heel; ball of the foot) for a pelvis
+      height of human_reference_pelvis_height_m (a 1.75 m person: 0.545 H);
+      scaled by the operator's N-pose pelvis height when scale_human_range.
+    robot_margin_m: the robot's support polygon is shrunk by this [m].
+    offset_range: o of eq. (4) is clamped to it (0 = left foot, 1 = right).
+    orthogonal_reference: "feet_line": eq. (6)-(7) as in the paper, one
+      linear map of [-back_H, forw_H] onto [-back_R, forw_R]; "start": the
+      same ends, but the human's start displacement maps onto the robot's
+      start CoM (piecewise linear), so the reference does not jump at the
+      start when the operator's neutral CoM is not where the ranges put it.
+    """
+
+    human_heel_back_m: float = 0.05
+    human_toe_front_m: float = 0.15
+    human_reference_pelvis_height_m: float = 0.954
+    scale_human_range: bool = True
+    robot_margin_m: float = 0.02
+    offset_range: list[float] = field(default_factory=lambda: [0.0, 1.0])
+    orthogonal_reference: str = "feet_line"
+
+
+@dataclass
+class BaseConfig:
+    """Floating-base mapping (eq. 8-11) and its safety clamps.
+
+    height_range_m: [min, max] robot base height change from the start [m].
+    max_roll_deg, max_pitch_deg, max_yaw_deg: clamp of the orientation
+      change from the start, about the heading frame's axes [deg].
+    """
+
+    height_range_m: list[float] = field(default_factory=lambda: [-0.30, 0.05])
+    max_roll_deg: float = 30.0
+    max_pitch_deg: float = 45.0
+    max_yaw_deg: float = 90.0
+
+
+@dataclass
+class ContactConfig:
+    """Contact-mode detection.
+
+    use_source_contacts: use the frame's foot_contacts when present.
+    lift_height_m: a foot in contact is lifted once it is this high [m]
+      above the lower foot (heights relative to the start frame).
+    touch_height_m, touch_speed_m_s: a lifted foot is in contact again when
+      lower than this [m] and slower than this [m/s] (hysteresis).
+    min_dwell_s: a new mode must hold this long [s] before it is reported.
+    """
+
+    use_source_contacts: bool = True
+    lift_height_m: float = 0.04
+    touch_height_m: float = 0.02
+    touch_speed_m_s: float = 0.3
+    min_dwell_s: float = 0.15
+
+
+@dataclass
+class RetargetingConfig:
+    """RetargetingMapper settings (yaml_load_typed).
+
+    human_start: "calibration" (q_start_H from the motion's calibration frame
+      when it carries joint angles, else its first frame) or "first_frame"
+      (the first frame the mapper receives). Live streams have no
+      calibration: the first received frame is the start either way.
+    period_s: update period [s].
+    joint_map: path of the joint map YAML ("" = models/joint_map.yaml).
+    groups: robot joint groups retargeted (robot.GROUPS names); the others
+      stay at q_start_R. The legs are retargeted for logs only (the joint
+      map's `stack: false`).
+    max_position_m: frames with a segment or CoM farther than this from the
+      world origin are rejected [m].
+    """
+
+    human_start: str = "calibration"
+    period_s: float = 0.004
+    joint_map: str = ""
+    groups: list[str] = field(default_factory=lambda: list(GROUPS))
+    max_position_m: float = 1000.0
+    com: ComConfig = field(default_factory=ComConfig)
+    base: BaseConfig = field(default_factory=BaseConfig)
+    contact: ContactConfig = field(default_factory=ContactConfig)
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first bad field."""
+        def bad(msg: str):
+            raise ValueError(f"RetargetingConfig: {msg}")
+
+        if self.human_start not in HUMAN_START_MODES:
+            bad(f"human_start must be one of {HUMAN_START_MODES}, got {self.human_start!r}")
+        if not (math.isfinite(self.period_s) and self.period_s > 0):
+            bad(f"period_s must be > 0, got {self.period_s}")
+        unknown = [g for g in self.groups if g not in GROUPS]
+        if unknown:
+            bad(f"unknown groups {unknown}; valid: {list(GROUPS)}")
+        if not self.max_position_m > 0:
+            bad("max_position_m must be > 0")
+        c = self.com
+        if not (c.human_heel_back_m + c.human_toe_front_m > 0):
+            bad("com: the human back/forward range must have a positive length")
+        if not c.human_reference_pelvis_height_m > 0:
+            bad("com.human_reference_pelvis_height_m must be > 0")
+        if not (math.isfinite(c.robot_margin_m) and c.robot_margin_m >= 0):
+            bad("com.robot_margin_m must be >= 0")
+        if len(c.offset_range) != 2 or not c.offset_range[0] < c.offset_range[1]:
+            bad("com.offset_range must be [min, max] with min < max")
+        if c.orthogonal_reference not in ORTHOGONAL_REFERENCES:
+            bad(f"com.orthogonal_reference must be one of {ORTHOGONAL_REFERENCES}")
+        b = self.base
+        if len(b.height_range_m) != 2 or not b.height_range_m[0] <= 0.0 <= b.height_range_m[1]:
+            bad("base.height_range_m must be [min <= 0, max >= 0]")
+        if not (0 <= b.max_roll_deg <= 180 and 0 <= b.max_pitch_deg < 90
+                and 0 <= b.max_yaw_deg <= 180):
+            bad("base: max_roll_deg and max_yaw_deg must be in [0, 180], max_pitch_deg"
+                " in [0, 90) (roll-pitch-yaw angles)")
+        k = self.contact
+        if not (0 < k.touch_height_m <= k.lift_height_m):
+            bad("contact: need 0 < touch_height_m <= lift_height_m")
+        if not (k.touch_speed_m_s > 0 and k.min_dwell_s >= 0):
+            bad("contact: touch_speed_m_s must be > 0 and min_dwell_s >= 0")
+
+
+def load_retargeting_config(path: PathLike) -> RetargetingConfig:
+    cfg = yaml_load_typed(schema=RetargetingConfig, filename=str(path))
+    cfg.validate()
+    return cfg
+
+
+# ---------------------------------------------------------------------------
+# Small geometry helpers
+# ---------------------------------------------------------------------------
+def wrap_angle(a):
+    """Angles [rad] wrapped into (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
+
+
+def foot_points(p_WS: np.ndarray) -> np.ndarray:
+    """(2, 3) left, right sole-centre stand-ins [m]: midpoint of the MVN Foot
+    (ankle) and Toe (ball of the foot) segment origins."""
+    p = np.asarray(p_WS, dtype=float)
+    return 0.5 * (p[list(_FOOT)] + p[list(_TOE)])
+
+
+def foot_heights(p_WS: np.ndarray) -> np.ndarray:
+    """(2,) left, right lowest point of Foot/Toe origins, z [m]."""
+    p = np.asarray(p_WS, dtype=float)
+    return np.minimum(p[list(_FOOT), 2], p[list(_TOE), 2])
+
+
+def forward_normal(p_WL: np.ndarray, p_WR: np.ndarray) -> np.ndarray:
+    """(2,) unit ground normal of the left->right foot line, pointing
+    forward (the line direction turned +90 deg about z)."""
+    u = np.asarray(p_WR, dtype=float)[:2] - np.asarray(p_WL, dtype=float)[:2]
+    u = u / np.linalg.norm(u)
+    return np.array([-u[1], u[0]])
+
+
+def com_offset(p_WCoM: np.ndarray, p_WL: np.ndarray, p_WR: np.ndarray) -> float:
+    """Eq. (4): normalised position o of the CoM ground projection along the
+    feet line, 0 at the left foot, 1 at the right (xy of 3-D points used)."""
+    c, l, r = (np.asarray(v, dtype=float)[:2] for v in (p_WCoM, p_WL, p_WR))
+    d = r - l
+    return float(np.dot(c - l, d) / np.dot(d, d))
+
+
+def point_on_feet_line(o: float, p_WL: np.ndarray, p_WR: np.ndarray) -> np.ndarray:
+    """Eq. (5): (2,) p_L + o (p_R - p_L) [m]."""
+    l, r = (np.asarray(v, dtype=float)[:2] for v in (p_WL, p_WR))
+    return l + o * (r - l)
+
+
+def com_orthogonal_displacement(p_WCoM: np.ndarray, p_WL: np.ndarray,
+                                p_WR: np.ndarray) -> float:
+    """Delta_CoM of eq. (6): signed distance [m] of the CoM ground projection
+    from the feet line, positive forward."""
+    c, l = (np.asarray(v, dtype=float)[:2] for v in (p_WCoM, p_WL))
+    return float(np.dot(c - l, forward_normal(p_WL, p_WR)))
+
+
+def map_orthogonal_displacement(delta_H: float, back_H: float, forw_H: float,
+                                back_R: float, forw_R: float) -> tuple[float, float]:
+    """Eq. (6)-(7): the human's displacement delta_H in [-back_H, forw_H] [m]
+    onto the robot's [-back_R, forw_R]; returns (o', Delta_CoM,R [m]) with o'
+    clamped to [0, 1] (so the robot's stays in its range)."""
+    o2 = (delta_H + back_H) / (forw_H + back_H)
+    o2 = min(max(o2, 0.0), 1.0)
+    return o2, o2 * (forw_R + back_R) - back_R
+
+
+def map_orthogonal_displacement_from_start(
+        delta_H: float, delta_H0: float, back_H: float, forw_H: float,
+        delta_R0: float, back_R: float, forw_R: float) -> tuple[float, float]:
+    """Eq. (6)-(7) anchored at the start: [-back_H, delta_H0, forw_H] onto
+    [-back_R, delta_R0, forw_R], piecewise linear, clamped [m]. The starts
+    are first pulled 1 % of the range inside it. Returns (o', Delta_CoM,R)
+    with o' the robot's normalised position in its range."""
+    eh, er = 0.01 * (forw_H + back_H), 0.01 * (forw_R + back_R)
+    h0 = min(max(delta_H0, -back_H + eh), forw_H - eh)
+    r0 = min(max(delta_R0, -back_R + er), forw_R - er)
+    if delta_H >= h0:
+        d = r0 + (min(delta_H, forw_H) - h0) / (forw_H - h0) * (forw_R - r0)
+    else:
+        d = r0 - (h0 - max(delta_H, -back_H)) / (h0 + back_H) * (r0 + back_R)
+    return (d + back_R) / (forw_R + back_R), d
+
+
+def line_extent_in_polygon(poly: polygon.SupportPolygon, p0: np.ndarray,
+                           n: np.ndarray) -> tuple[float, float]:
+    """(t_min, t_max) [m] such that p0 + t n is inside the polygon, n a unit
+    direction; raises ValueError when the line misses the polygon."""
+    An = poly.A @ n
+    s = poly.b - poly.A @ p0
+    lo, hi = -math.inf, math.inf
+    for a, r in zip(An, s):
+        if abs(a) < 1e-12:
+            if r < 0:
+                raise ValueError("the line misses the support polygon")
+        elif a > 0:
+            hi = min(hi, r / a)
+        else:
+            lo = max(lo, r / a)
+    if not lo <= hi:
+        raise ValueError("the line misses the support polygon")
+    return lo, hi
+
+
+def heading_rotation(R_WF: np.ndarray, forward_axis: np.ndarray) -> np.ndarray:
+    """(3, 3) yaw-only rotation whose x axis is the ground projection of the
+    frame's `forward_axis` (in the frame's coordinates)."""
+    f = np.asarray(R_WF, dtype=float) @ np.asarray(forward_axis, dtype=float)
+    return rot_z(math.atan2(f[1], f[0]))
+
+
+def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
+    """Rz(yaw) Ry(pitch) Rx(roll) (Drake's RollPitchYaw)."""
+    r, p, y = rpy
+    return rot_z(y) @ rot_y(p) @ rot_x(r)
+
+
+# ---------------------------------------------------------------------------
+# What the mapper needs from the robot and from the human's start
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RobotTargets:
+    """The robot's side of the mapping, from the start posture.
+
+    q_start, q_lower, q_upper: (32,) [rad], robot.JOINT_NAMES order.
+    X_WB_start: root_link pose (R_WB (3, 3), p_WB (3,) [m]).
+    p_WSoles: (2, 3) left, right sole-rectangle centres [m].
+    support: both sole rectangles' hull (world xy) at the start posture.
+    ground_z: height of the soles [m].
+    p_WCoM_start: (3,) robot CoM at the start posture [m].
+    """
+
+    q_start: np.ndarray
+    q_lower: np.ndarray
+    q_upper: np.ndarray
+    R_WB_start: np.ndarray
+    p_WB_start: np.ndarray
+    p_WSoles: np.ndarray
+    support: polygon.SupportPolygon
+    p_WCoM_start: np.ndarray
+    ground_z: float = 0.0
+
+    @property
+    def base_height(self) -> float:
+        """root_link height above the soles in the start posture [m]."""
+        return float(self.p_WB_start[2] - self.ground_z)
+
+    @staticmethod
+    def from_plant(plant, icub, posture) -> "RobotTargets":
+        """From a finalized plant with iCub (AddIcub), its IcubModel and the
+        StartPosture (start_posture.load_start_posture())."""
+        from .start_posture import set_start_posture, sole_centre_S
+
+        ctx = plant.CreateDefaultContext()
+        set_start_posture(plant, ctx, icub, posture)
+        X_WB = plant.GetBodyByName(icub.base_body_name, icub.model_instance).EvalPoseInWorld(ctx)
+        c = sole_centre_S(icub.config)
+        soles, corners = [], []
+        for name in icub.sole_frame_names:
+            X_WS = plant.GetFrameByName(name, icub.model_instance).CalcPoseInWorld(ctx)
+            soles.append(X_WS.multiply(c))
+            corners.extend(X_WS.multiply(p) for p in icub.p_SC)
+        soles = np.array(soles)
+        return RobotTargets(
+            q_start=posture.joint_vector(), q_lower=icub.q_lower.copy(),
+            q_upper=icub.q_upper.copy(), R_WB_start=X_WB.rotation().matrix(),
+            p_WB_start=X_WB.translation().copy(), p_WSoles=soles,
+            support=polygon.convex_hull(np.array(corners)[:, :2]),
+            p_WCoM_start=plant.CalcCenterOfMassPositionInWorld(ctx),
+            ground_z=float(np.mean(soles[:, 2])))
+
+
+@dataclass(frozen=True)
+class HumanStart:
+    """The human's reference (start) pose for eq. (2), (8) and the feet.
+
+    joint_angles: (22, 3) q_start_H [rad].
+    R_WPelvis: (3, 3) start pelvis orientation. pelvis_z: its height in the
+      motion's world [m].
+    ground_z: the floor in the motion's world [m] (lowest Foot/Toe origin).
+    pelvis_height: pelvis above the ground in N-pose [m] (alpha, eq. 10).
+    p_WFeet: (2, 3) sole-centre stand-ins at the start [m].
+    foot_z: (2,) start foot heights (foot_heights) [m].
+    foot_ahead_m: mean distance the stand-in lies ahead of the ankle [m].
+    com_delta_m: the start CoM's displacement ahead of the feet line [m].
+    source: where it came from (for logs).
+    """
+
+    joint_angles: np.ndarray
+    R_WPelvis: np.ndarray
+    pelvis_z: float
+    ground_z: float
+    pelvis_height: float
+    p_WFeet: np.ndarray
+    foot_z: np.ndarray
+    foot_ahead_m: float
+    com_delta_m: float = 0.0
+    source: str = ""
+
+    @staticmethod
+    def from_frame(frame: HumanFrame, pelvis_height: Optional[float] = None,
+                   ground_z: Optional[float] = None, source: str = "first frame"
+                   ) -> "HumanStart":
+        """From one frame; the ground defaults to its lowest Foot/Toe origin,
+        the N-pose pelvis height to this frame's pelvis above that ground.
+        Raises ValueError if the frame is unusable (see frame_problem)."""
+        problem = frame_problem(frame)
+        if problem:
+            raise ValueError(f"{source}: cannot start from this frame: {problem}")
+        p = np.asarray(frame.p_WS, dtype=float)
+        g = float(np.min(foot_heights(p))) if ground_z is None else float(ground_z)
+        h = float(p[_PELVIS, 2] - g) if pelvis_height is None else float(pelvis_height)
+        if not (math.isfinite(h) and h > 0.1):
+            raise ValueError(f"{source}: pelvis height {h} m above the ground is implausible")
+        feet = foot_points(p)
+        n = forward_normal(feet[0], feet[1])
+        ahead = float(np.mean([(feet[i, :2] - p[_FOOT[i], :2]) @ n for i in (0, 1)]))
+        q = np.asarray(frame.quat_WS, dtype=float)[_PELVIS]
+        return HumanStart(
+            joint_angles=np.array(frame.joint_angles, dtype=float),
+            R_WPelvis=quat_to_matrix(q / np.linalg.norm(q)), pelvis_z=float(p[_PELVIS, 2]),
+            ground_z=g, pelvis_height=h, p_WFeet=feet, foot_z=foot_heights(p),
+            foot_ahead_m=ahead,
+            com_delta_m=com_orthogonal_displacement(frame.p_WCoM, feet[0], feet[1]),
+            source=source)
+
+    @staticmethod
+    def from_motion(motion: HumanMotion, human_start: str = "calibration") -> "HumanStart":
+        """human_start "calibration": motion.start_frame() (the calibration
+        frame if it has joint angles, else the first frame); "first_frame":
+        motion.frame(0). Either way alpha uses motion.pelvis_height()."""
+        if human_start not in HUMAN_START_MODES:
+            raise ValueError(f"human_start must be one of {HUMAN_START_MODES}")
+        frame = motion.start_frame() if human_start == "calibration" else motion.frame(0)
+        kind = ("calibration" if frame.index < 0 else "first frame")
+        return HumanStart.from_frame(frame, pelvis_height=motion.pelvis_height(),
+                                     ground_z=motion.ground_z,
+                                     source=f"{motion.source} ({kind})")
+
+    @property
+    def pelvis_start_height(self) -> float:
+        """Start frame's pelvis above the ground [m]."""
+        return self.pelvis_z - self.ground_z
+
+
+def frame_problem(frame, max_position_m: float = 1000.0) -> str:
+    """'' if the frame can be retargeted, else why not."""
+    if not isinstance(frame, HumanFrame):
+        return f"not a HumanFrame ({type(frame).__name__})"
+    try:
+        ja = np.asarray(frame.joint_angles, dtype=float)
+        p = np.asarray(frame.p_WS, dtype=float)
+        q = np.asarray(frame.quat_WS, dtype=float)
+        c = np.asarray(frame.p_WCoM, dtype=float)
+        t = float(frame.t)
+    except (TypeError, ValueError):
+        return "fields are not numeric arrays"
+    if ja.shape != (MVN_NUM_JOINTS, 3) or p.shape != (MVN_NUM_SEGMENTS, 3) \
+            or q.shape != (MVN_NUM_SEGMENTS, 4) or c.shape != (3,):
+        return "fields have wrong shapes"
+    if not (math.isfinite(t) and np.all(np.isfinite(ja)) and np.all(np.isfinite(p))
+            and np.all(np.isfinite(q)) and np.all(np.isfinite(c))):
+        return "non-finite value"
+    if np.any(np.abs(ja) > _MAX_ABS_ANGLE):
+        return "joint angle outside (-pi, pi]"
+    if np.any(np.abs(p) > max_position_m) or np.any(np.abs(c) > max_position_m):
+        return f"position farther than {max_position_m} m"
+    if abs(np.linalg.norm(q[_PELVIS]) - 1.0) > _QUAT_NORM_TOL:
+        return "pelvis quaternion is not unit"
+    feet = foot_points(p)
+    if np.linalg.norm(feet[1, :2] - feet[0, :2]) < _MIN_FOOT_SEPARATION_M:
+        return "feet coincide"
+    fc = frame.foot_contacts
+    if fc is not None and np.shape(fc) != (4,):
+        return "foot_contacts has a wrong shape"
+    return ""
+
+
+# ---------------------------------------------------------------------------
+# Contact mode
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ContactState:
+    """Contact detector memory. in_contact: (left, right); mode: reported;
+    candidate: the mode the feet show now, since candidate_since [s];
+    p_last, t_last: last stand-in positions (2, 3) [m] and their time [s];
+    speed: (2,) foot speeds [m/s]."""
+
+    in_contact: tuple[bool, bool] = (True, True)
+    mode: int = DOUBLE_SUPPORT
+    candidate: int = DOUBLE_SUPPORT
+    candidate_since: float = 0.0
+    p_last: Optional[np.ndarray] = None
+    t_last: float = -math.inf
+    speed: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+
+def mode_of(in_contact: tuple[bool, bool], previous: int) -> int:
+    """Support mode shown by the feet; no foot down keeps `previous`."""
+    left, right = in_contact
+    if left and right:
+        return DOUBLE_SUPPORT
+    if left:
+        return LEFT_SUPPORT
+    if right:
+        return RIGHT_SUPPORT
+    return previous
+
+
+def update_contact(state: ContactState, cfg: ContactConfig, t: float,
+                   p_feet: np.ndarray, lift: np.ndarray,
+                   source_contacts: Optional[np.ndarray]) -> ContactState:
+    """One detector step at frame time t [s]. p_feet: (2, 3) stand-ins [m];
+    lift: (2,) foot heights above the lower foot [m]; source_contacts: (4,)
+    flags (FOOT_CONTACT_NAMES order) or None."""
+    speed = state.speed
+    if state.p_last is not None and t > state.t_last:
+        speed = np.linalg.norm(p_feet - state.p_last, axis=1) / (t - state.t_last)
+    if source_contacts is not None and cfg.use_source_contacts:
+        f = np.asarray(source_contacts, dtype=bool)
+        contact = (bool(f[0] or f[1]), bool(f[2] or f[3]))
+    else:
+        contact = tuple(
+            (h <= cfg.lift_height_m) if was else
+            (h < cfg.touch_height_m and v < cfg.touch_speed_m_s)
+            for was, h, v in zip(state.in_contact, lift, speed))
+    cand = mode_of(contact, state.candidate)
+    since = state.candidate_since
+    if cand != state.candidate or t < since:
+        since = t
+    mode = state.mode
+    if cand != mode and t - since >= cfg.min_dwell_s:
+        mode = cand
+    return ContactState(in_contact=contact, mode=mode, candidate=cand,
+                        candidate_since=since, p_last=np.array(p_feet, dtype=float),
+                        t_last=t, speed=np.asarray(speed, dtype=float))
+
+
+# ---------------------------------------------------------------------------
+# The retargeter
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RetargetingOutput:
+    """One set of references.
+
+    q_desired: (32,) [rad]. p_WCoM_desired: (2,) [m]. base_ref: (4,) root_link
+    height [m], roll, pitch, yaw [rad] in world. contact_mode: 0 double,
+    1 left, 2 right. human_q: (66,) the human's MVN angles [rad].
+    o, o_orthogonal: eq. (4) (clamped) and eq. (6) offsets (diagnostics).
+    base_rpy_delta: (3,) the clamped pelvis rotation since the start, roll,
+    pitch, yaw about the heading axes [rad].
+    """
+
+    q_desired: np.ndarray
+    p_WCoM_desired: np.ndarray
+    base_ref: np.ndarray
+    contact_mode: int
+    human_q: np.ndarray
+    o: float = 0.5
+    o_orthogonal: float = 0.5
+    base_rpy_delta: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass(frozen=True)
+class RetargetingState:
+    """Everything the retargeter remembers between frames (immutable).
+
+    start: the human start (None until the first good frame in live mode).
+    clamp_counts: (32,) frames in which each joint was clamped.
+    frames_mapped / frames_rejected: counters. last_problem: why the last
+    rejected frame was rejected. last_key: (t, index) of the last processed
+    frame (a frame seen again is not processed twice).
+    """
+
+    start: Optional[HumanStart]
+    output: RetargetingOutput
+    contact: ContactState
+    clamp_counts: np.ndarray
+    frames_mapped: int = 0
+    frames_rejected: int = 0
+    last_problem: str = ""
+    last_key: Optional[tuple] = None
+
+
+class Retargeter:
+    """The pure retargeting step: `step(state, frame) -> state`.
+
+    robot: RobotTargets; config: RetargetingConfig; joint_map: a compiled
+    JointMap (default: config.joint_map or models/joint_map.yaml);
+    human_start: the start when known in advance, for a recording
+    `HumanStart.from_motion(motion, config.human_start)`; None (live) starts
+    from the first good frame received.
+    """
+
+    def __init__(self, robot: RobotTargets, config: Optional[RetargetingConfig] = None,
+                 joint_map: Optional[JointMap] = None,
+                 human_start: Optional[HumanStart] = None) -> None:
+        self.config = cfg = config or RetargetingConfig()
+        cfg.validate()
+        self.robot = robot
+        self.joint_map = joint_map or load_joint_map(cfg.joint_map or None)
+        self.human_start = human_start
+        groups = joint_groups()
+        active = np.zeros(len(JOINT_NAMES), dtype=bool)
+        for g in cfg.groups:
+            active[[JOINT_NAMES.index(n) for n in groups[g]]] = True
+        self.retargeted = active & self.joint_map.mapped
+        self._A = self.joint_map.A * self.retargeted[:, None]
+        if np.any(robot.q_start < robot.q_lower - 1e-9) or np.any(robot.q_start > robot.q_upper + 1e-9):
+            raise ValueError("robot start posture is outside the commanded range")
+        # robot feet line and its safe polygon
+        self.p_WL_R, self.p_WR_R = robot.p_WSoles[0, :2], robot.p_WSoles[1, :2]
+        self.n_R = forward_normal(self.p_WL_R, self.p_WR_R)
+        self.safe_polygon = polygon.shrink(robot.support, cfg.com.robot_margin_m)
+        # robot heading: root_link's x axis points backward
+        self.R_WG0 = heading_rotation(robot.R_WB_start, np.array([-1.0, 0.0, 0.0]))
+        self.yaw_B0 = float(rpy_from_matrix(robot.R_WB_start)[2])
+        b = cfg.base
+        self._rpy_limit = np.radians([b.max_roll_deg, b.max_pitch_deg, b.max_yaw_deg])
+
+    # -- initial state and outputs --------------------------------------
+    def initial_output(self) -> RetargetingOutput:
+        r = self.robot
+        rpy = rpy_from_matrix(r.R_WB_start)
+        o0 = com_offset(r.p_WCoM_start, self.p_WL_R, self.p_WR_R)
+        p0 = polygon.project(self.safe_polygon, r.p_WCoM_start[:2])
+        return RetargetingOutput(
+            q_desired=r.q_start.copy(), p_WCoM_desired=p0,
+            base_ref=np.array([r.p_WB_start[2], *rpy]), contact_mode=DOUBLE_SUPPORT,
+            human_q=np.zeros(NUM_HUMAN_Q), o=float(o0))
+
+    def initial_state(self) -> RetargetingState:
+        return RetargetingState(start=self.human_start, output=self.initial_output(),
+                                contact=ContactState(),
+                                clamp_counts=np.zeros(len(JOINT_NAMES), dtype=np.int64))
+
+    def alpha(self, start: HumanStart) -> float:
+        """Eq. (10): robot base height / human N-pose pelvis height."""
+        return self.robot.base_height / start.pelvis_height
+
+    def human_com_range(self, start: HumanStart) -> tuple[float, float]:
+        """(back, forward) [m] of the human CoM relative to its feet line."""
+        c = self.config.com
+        s = start.pelvis_height / c.human_reference_pelvis_height_m if c.scale_human_range else 1.0
+        return s * c.human_heel_back_m + start.foot_ahead_m, s * c.human_toe_front_m - start.foot_ahead_m
+
+    # -- the step --------------------------------------------------------
+    def step(self, state: RetargetingState, frame) -> RetargetingState:
+        """Map one frame; a repeated frame is ignored, a bad one rejected
+        (state.frames_rejected + 1, outputs held). Never raises on data."""
+        if frame is None:
+            return state
+        key = _frame_key(frame)
+        if key is not None and key == state.last_key:
+            return state
+        seen = dict(last_key=key)
+        problem = frame_problem(frame, self.config.max_position_m)
+        start = state.start
+        if not problem and start is None:
+            try:
+                start = HumanStart.from_frame(frame, source="first received frame")
+            except ValueError as e:
+                problem = str(e)
+        if not problem:
+            try:
+                with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
+                    out, clamped, contact = self._map(start, state, frame)
+                if not _finite_output(out):
+                    problem = "non-finite result"
+            except (ValueError, ArithmeticError, np.linalg.LinAlgError) as e:
+                problem = f"mapping failed: {e}"
+        if problem:
+            return dataclasses.replace(state, frames_rejected=state.frames_rejected + 1,
+                                       last_problem=problem, **seen)
+        return dataclasses.replace(
+            state, start=start, output=out, contact=contact,
+            clamp_counts=state.clamp_counts + clamped, frames_mapped=state.frames_mapped + 1,
+            **seen)
+
+    def _map(self, start: HumanStart, state: RetargetingState, frame: HumanFrame):
+        cfg, r = self.config, self.robot
+        ja = np.asarray(frame.joint_angles, dtype=float)
+        p_WS = np.asarray(frame.p_WS, dtype=float)
+        # eq. (2)-(3), clamped
+        dq_H = wrap_angle(ja - start.joint_angles).reshape(-1)
+        q = r.q_start + self._A @ dq_H
+        q_c = np.clip(q, r.q_lower, r.q_upper)
+        clamped = (q_c != q).astype(np.int64)
+        # eq. (4)-(7)
+        feet = foot_points(p_WS)
+        c = cfg.com
+        o = com_offset(frame.p_WCoM, feet[0], feet[1])
+        o_c = min(max(o, c.offset_range[0]), c.offset_range[1])
+        p_line = point_on_feet_line(o_c, self.p_WL_R, self.p_WR_R)
+        if polygon.signed_distance(self.safe_polygon, p_line) < 0:
+            p_line = polygon.project(self.safe_polygon, p_line)
+        t_lo, t_hi = line_extent_in_polygon(self.safe_polygon, p_line, self.n_R)
+        back_H, forw_H = self.human_com_range(start)
+        delta_H = com_orthogonal_displacement(frame.p_WCoM, feet[0], feet[1])
+        if c.orthogonal_reference == "start":
+            d_R0 = min(max(float((r.p_WCoM_start[:2] - p_line) @ self.n_R), t_lo), t_hi)
+            o2, delta_R = map_orthogonal_displacement_from_start(
+                delta_H, start.com_delta_m, back_H, forw_H, d_R0, -t_lo, t_hi)
+        else:
+            o2, delta_R = map_orthogonal_displacement(delta_H, back_H, forw_H, -t_lo, t_hi)
+        p_com = p_line + delta_R * self.n_R
+        if polygon.signed_distance(self.safe_polygon, p_com) < 0:  # rounding only
+            p_com = polygon.project(self.safe_polygon, p_com)
+        # eq. (8)-(11): height
+        b = cfg.base
+        dz = self.alpha(start) * (p_WS[_PELVIS, 2] - start.pelvis_z)
+        dz = min(max(dz, b.height_range_m[0]), b.height_range_m[1])
+        # orientation: pelvis rotation since the start in the heading frame
+        qp = np.asarray(frame.quat_WS, dtype=float)[_PELVIS]
+        R_WP = quat_to_matrix(qp / np.linalg.norm(qp))
+        R_WH0 = heading_rotation(start.R_WPelvis, np.array([1.0, 0.0, 0.0]))
+        R_delta = R_WH0.T @ R_WP @ start.R_WPelvis.T @ R_WH0
+        rpy = np.clip(rpy_from_matrix(R_delta), -self._rpy_limit, self._rpy_limit)
+        R_WB = self.R_WG0 @ rpy_to_matrix(rpy) @ self.R_WG0.T @ r.R_WB_start
+        roll, pitch, yaw = rpy_from_matrix(R_WB)
+        yaw = self.yaw_B0 + float(wrap_angle(yaw - self.yaw_B0))
+        base_ref = np.array([r.p_WB_start[2] + dz, roll, pitch, yaw])
+        # contact mode
+        lift = (foot_heights(p_WS) - start.foot_z)
+        lift = lift - lift.min()
+        contact = update_contact(state.contact, cfg.contact, float(frame.t), feet, lift,
+                                 frame.foot_contacts)
+        out = RetargetingOutput(
+            q_desired=q_c, p_WCoM_desired=np.asarray(p_com, dtype=float), base_ref=base_ref,
+            contact_mode=int(contact.mode), human_q=ja.reshape(-1).copy(), o=float(o_c),
+            o_orthogonal=float(o2), base_rpy_delta=rpy)
+        return out, clamped, contact
+
+
+def _frame_key(frame) -> Optional[tuple]:
+    """(time stamp, index) identifying a sample (repr so that NaN == NaN)."""
+    try:
+        return (repr(float(frame.t)), int(frame.index))
+    except (AttributeError, TypeError, ValueError, OverflowError):
+        return None
+
+
+def _finite_output(out: RetargetingOutput) -> bool:
+    return bool(np.all(np.isfinite(out.q_desired)) and np.all(np.isfinite(out.p_WCoM_desired))
+                and np.all(np.isfinite(out.base_ref)) and np.all(np.isfinite(out.human_q)))
+
+
+def retarget_motion(retargeter: Retargeter, motion: HumanMotion) -> dict[str, np.ndarray]:
+    """Run the retargeter over every frame of a motion (offline). Returns
+    arrays over the frames: q_desired (N, 32), p_WCoM_desired (N, 2),
+    base_ref (N, 4), contact_mode (N,), o (N,), o_orthogonal (N,),
+    clamp_counts (32,), frames_rejected (scalar)."""
+    state = retargeter.initial_state()
+    rows: dict[str, list] = {k: [] for k in ("q_desired", "p_WCoM_desired", "base_ref",
+                                               "contact_mode", "o", "o_orthogonal")}
+    for i in range(motion.num_samples):
+        state = retargeter.step(state, motion.frame(i))
+        for k in rows:
+            rows[k].append(getattr(state.output, k))
+    out = {k: np.array(v) for k, v in rows.items()}
+    out["clamp_counts"] = state.clamp_counts.copy()
+    out["frames_rejected"] = np.array(state.frames_rejected)
+    return out
+
+
+__all__ = [
+    "BaseConfig", "ComConfig", "ContactConfig", "ContactState", "HumanStart",
+    "JointMap", "JointMapConfig", "JointMapEntry", "JointMapError", "JointSource",
+    "RetargetingConfig", "RetargetingOutput", "RetargetingState", "Retargeter",
+    "RobotTargets", "com_offset", "com_orthogonal_displacement", "foot_points",
+    "forward_normal", "frame_problem", "line_extent_in_polygon", "load_joint_map",
+    "load_retargeting_config", "map_orthogonal_displacement",
+    "map_orthogonal_displacement_from_start", "point_on_feet_line",
+    "retarget_motion", "update_contact", "wrap_angle",
+    "DOUBLE_SUPPORT", "LEFT_SUPPORT", "RIGHT_SUPPORT", "CONTACT_MODE_NAMES",
+]
