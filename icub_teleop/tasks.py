@@ -1,0 +1,440 @@
+"""Velocity-level IK tasks for the floating-base iCub, and its joint limits.
+
+Every task gives, at the current configuration q, its error e (dim,) and its
+Jacobian J (dim, 38) such that the task asks for
+
+    J v = gain * e + feedforward
+
+with v the controller's velocity vector (38):
+
+    v = [w_WB (3), v_WB (3), qdot (32)]
+
+w_WB the angular velocity of the floating base `root_link` in world [rad/s],
+v_WB the translational velocity of its origin in world [m/s] (Drake's own
+order for a quaternion floating joint), qdot the 32 joint speeds [rad/s] in
+JOINT_NAMES order. Orientation errors are the rotation vector
+log(R_ref R^T) in the task's expression frame, so that de/dt = -w exactly
+where e = 0 (the Jacobians are tested against finite differences there).
+
+The Jacobians come from the plant (CalcJacobianSpatialVelocity,
+CalcJacobianCenterOfMassTranslationalVelocity) through `RobotKinematics`,
+which caches them per configuration so tasks sharing a frame share the call.
+"""
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+from pydrake.math import RollPitchYaw, RotationMatrix
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import Frame, JacobianWrtVariable
+
+from .robot import IcubModel, joint_groups
+
+NUM_BASE_V = 6
+FRAME_ROWS = ("rx", "ry", "rz", "x", "y", "z")  # spatial velocity rows: w then v
+COM_ROWS = ("x", "y", "z")
+BASE_ROWS = ("height", "roll", "pitch", "yaw")  # v_WB.z, then w_WB (world)
+
+
+# ---------------------------------------------------------------- rotations
+def rotation_log(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (axis * angle [rad]) of a rotation matrix, angle in [0, pi]."""
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    angle = float(np.arctan2(0.5 * np.linalg.norm(w), c))
+    if angle < 1e-6:
+        return 0.5 * w * (1.0 + angle * angle / 6.0)
+    if np.pi - angle > 1e-4:
+        return (angle / (2.0 * np.sin(angle))) * w
+    # near pi: sym((R + I) / 2) = a a^T + O((pi - angle)^2); axis from its largest diagonal
+    B = 0.25 * (R + R.T) + 0.5 * np.eye(3)
+    k = int(np.argmax(np.diag(B)))
+    a = B[:, k] / np.sqrt(max(B[k, k], 1e-300))
+    a /= np.linalg.norm(a)
+    if a @ w < 0.0:
+        a = -a
+    return angle * a
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of quaternions (w, x, y, z)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw])
+
+
+def quat_exp(r: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of the rotation vector r [rad]."""
+    angle = float(np.linalg.norm(r))
+    if angle < 1e-12:
+        return np.array([1.0, 0.5 * r[0], 0.5 * r[1], 0.5 * r[2]])
+    s = np.sin(0.5 * angle) / angle
+    return np.array([np.cos(0.5 * angle), s * r[0], s * r[1], s * r[2]])
+
+
+def quat_to_rotation(quat: np.ndarray) -> np.ndarray:
+    """3x3 rotation matrix of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = quat / np.linalg.norm(quat)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def rotation_to_quat(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix."""
+    return RotationMatrix(R).ToQuaternion().wxyz()
+
+
+def rpy_to_rotation(rpy: np.ndarray) -> np.ndarray:
+    """R_WB of Drake's RollPitchYaw(roll, pitch, yaw) [rad] (extrinsic X-Y-Z)."""
+    return RollPitchYaw(np.asarray(rpy, dtype=float)).ToRotationMatrix().matrix()
+
+
+# ---------------------------------------------------------------- kinematics
+class RobotKinematics:
+    """iCub's kinematics at one configuration, for the tasks.
+
+    Holds a context of `plant` (which may be the simulated plant itself or a
+    kinematic copy with the same q/v layout). `set_positions(q)` takes the
+    plant's full q; Jacobians and poses are computed once per configuration
+    and cached. `v_columns` maps the 38 controller velocities to the plant's v.
+    """
+
+    def __init__(self, plant: MultibodyPlant, icub: IcubModel) -> None:
+        self.plant = plant
+        self.icub = icub
+        self.context = plant.CreateDefaultContext()
+        base = plant.GetBodyByName(icub.base_body_name, icub.model_instance)
+        if not base.is_floating_base_body():
+            raise ValueError(f"{icub.base_body_name} is not a floating body of the plant")
+        self.base_frame: Frame = base.body_frame()
+        self.world_frame: Frame = plant.world_frame()
+        qs = base.floating_positions_start()
+        vs = base.floating_velocities_start_in_v()
+        self.quat_slice = slice(qs, qs + 4)
+        self.pos_slice = slice(qs + 4, qs + 7)
+        self.v_columns = np.concatenate([np.arange(vs, vs + NUM_BASE_V), icub.v_index])
+        self._all_columns = (plant.num_velocities() == len(self.v_columns)
+                             and np.array_equal(self.v_columns, np.arange(len(self.v_columns))))
+        self.num_velocities = len(self.v_columns)  # 38
+        self.joint_q_index = np.asarray(icub.q_index)
+        self._instances = [icub.model_instance]
+        self._zero = np.zeros(3)
+        self.q = plant.GetPositions(self.context).copy()
+        self._cache: dict = {}
+
+    def frame(self, name: str) -> Frame:
+        return self.plant.GetFrameByName(name, self.icub.model_instance)
+
+    def set_positions(self, q: np.ndarray) -> None:
+        """Set the plant's full configuration q (nq) and drop the caches."""
+        self.q = np.array(q, dtype=float)
+        self.plant.SetPositions(self.context, self.q)
+        self._cache.clear()
+
+    def joint_positions(self) -> np.ndarray:
+        """(32,) joint angles [rad] in JOINT_NAMES order."""
+        return self.q[self.joint_q_index]
+
+    def _columns(self, J: np.ndarray) -> np.ndarray:
+        return J if self._all_columns else J[:, self.v_columns]
+
+    def frame_jacobian(self, frame: Frame) -> np.ndarray:
+        """(6, 38) spatial velocity Jacobian of `frame`'s origin in world, rows w then v."""
+        key = ("J", int(frame.index()))
+        J = self._cache.get(key)
+        if J is None:
+            J = self._columns(self.plant.CalcJacobianSpatialVelocity(
+                self.context, JacobianWrtVariable.kV, frame, self._zero,
+                self.world_frame, self.world_frame))
+            self._cache[key] = J
+        return J
+
+    def frame_pose(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+        """(R_WF (3, 3), p_WF (3,)) of `frame` [m]."""
+        key = ("X", int(frame.index()))
+        X = self._cache.get(key)
+        if X is None:
+            X_WF = frame.CalcPoseInWorld(self.context)
+            X = (X_WF.rotation().matrix(), X_WF.translation().copy())
+            self._cache[key] = X
+        return X
+
+    def com_position(self) -> np.ndarray:
+        """p_WCoM (3,) of iCub [m]."""
+        p = self._cache.get("com")
+        if p is None:
+            p = self.plant.CalcCenterOfMassPositionInWorld(self.context, self._instances)
+            self._cache["com"] = p
+        return p
+
+    def com_jacobian(self) -> np.ndarray:
+        """(3, 38) Jacobian of v_WCoM."""
+        J = self._cache.get("Jcom")
+        if J is None:
+            J = self._columns(self.plant.CalcJacobianCenterOfMassTranslationalVelocity(
+                self.context, self._instances, JacobianWrtVariable.kV,
+                self.world_frame, self.world_frame))
+            self._cache["Jcom"] = J
+        return J
+
+    def integrate(self, q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
+        """q (+) v dt: the base orientation by the exponential map of w_WB dt
+        (world frame, left-multiplied), its position and the joints linearly."""
+        q_next = np.array(q, dtype=float)
+        quat = quat_multiply(quat_exp(v[0:3] * dt), q[self.quat_slice])
+        q_next[self.quat_slice] = quat / np.linalg.norm(quat)
+        q_next[self.pos_slice] = q[self.pos_slice] + v[3:6] * dt
+        q_next[self.joint_q_index] = q[self.joint_q_index] + v[NUM_BASE_V:] * dt
+        return q_next
+
+
+# ---------------------------------------------------------------- tasks
+class Task:
+    """A velocity-level task J v = gain * e + feedforward, weighted in its level.
+
+    gain [1/s]; weight (unitless, multiplies the squared residual). Subclasses
+    implement `evaluate(kin) -> (J, e)` and `hold_current(kin)` (reference :=
+    the current value, feed-forward zero).
+    """
+
+    def __init__(self, name: str, dim: int, gain: float, weight: float) -> None:
+        if not (np.isfinite(gain) and gain >= 0.0):
+            raise ValueError(f"task {name}: gain must be >= 0, got {gain}")
+        if not (np.isfinite(weight) and weight > 0.0):
+            raise ValueError(f"task {name}: weight must be > 0, got {weight}")
+        self.name = name
+        self.dim = dim
+        self.gain = float(gain)
+        self.weight = float(weight)
+        self.feedforward = np.zeros(dim)
+
+    def evaluate(self, kin: RobotKinematics) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def hold_current(self, kin: RobotKinematics) -> None:
+        raise NotImplementedError
+
+    def target(self, kin: RobotKinematics) -> tuple[np.ndarray, np.ndarray]:
+        """(J, b) with b = gain * e + feedforward, the task's row block."""
+        J, e = self.evaluate(kin)
+        return J, self.gain * e + self.feedforward
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.name!r}, dim={self.dim}, gain={self.gain}, weight={self.weight})"
+
+
+def _row_indices(rows: Optional[Sequence[str]], names: Sequence[str], what: str) -> np.ndarray:
+    if not rows:
+        return np.arange(len(names))
+    bad = [r for r in rows if r not in names]
+    if bad or len(set(rows)) != len(rows):
+        raise ValueError(f"{what}: rows {list(rows)} must be distinct names among {list(names)}")
+    return np.array([names.index(r) for r in rows])
+
+
+class FramePoseTask(Task):
+    """Pose of a frame F of the robot: rows of [log(R_WF_ref R_WF^T), p_WF_ref - p_WF]
+    (rotation vector [rad], position [m]), both re-expressed in frame E
+    (`expressed_in="world"` or `"local"` = F itself). `rows` picks a subset of
+    ("rx", "ry", "rz", "x", "y", "z"). Feed-forward: the reference spatial
+    velocity (w, v) in E [rad/s, m/s]. For the feet: hold each sole at its pose."""
+
+    def __init__(self, name: str, kin: RobotKinematics, frame_name: str, *,
+                 gain: float, weight: float = 1.0, rows: Optional[Sequence[str]] = None,
+                 expressed_in: str = "world") -> None:
+        if expressed_in not in ("world", "local"):
+            raise ValueError(f"task {name}: expressed_in must be 'world' or 'local', "
+                             f"got {expressed_in!r}")
+        self.rows = _row_indices(rows, FRAME_ROWS, f"task {name}")
+        super().__init__(name, len(self.rows), gain, weight)
+        self.frame = kin.frame(frame_name)
+        self.frame_name = frame_name
+        self.local = expressed_in == "local"
+        self.R_WF_ref = np.eye(3)
+        self.p_WF_ref = np.zeros(3)
+
+    def set_reference(self, R_WF: np.ndarray, p_WF: np.ndarray,
+                      V_ref: Optional[np.ndarray] = None) -> None:
+        """Reference pose (R_WF (3, 3), p_WF [m]); V_ref (6,) optional (w, v) in E."""
+        self.R_WF_ref = np.asarray(R_WF, dtype=float)
+        self.p_WF_ref = np.asarray(p_WF, dtype=float)
+        self.feedforward = np.zeros(self.dim) if V_ref is None else np.asarray(V_ref)[self.rows]
+
+    def hold_current(self, kin: RobotKinematics) -> None:
+        R, p = kin.frame_pose(self.frame)
+        self.set_reference(R, p)
+
+    def evaluate(self, kin: RobotKinematics) -> tuple[np.ndarray, np.ndarray]:
+        R_WF, p_WF = kin.frame_pose(self.frame)
+        J = kin.frame_jacobian(self.frame)
+        e = np.concatenate([rotation_log(self.R_WF_ref @ R_WF.T), self.p_WF_ref - p_WF])
+        if self.local:
+            R_FW = R_WF.T
+            e = np.concatenate([R_FW @ e[:3], R_FW @ e[3:]])
+            J = np.vstack([R_FW @ J[:3], R_FW @ J[3:]])
+        return J[self.rows], e[self.rows]
+
+
+class ComTask(Task):
+    """Centre of mass position in world: rows of p_WCoM_ref - p_WCoM [m]
+    (`rows` "x", "y" or all three); feed-forward v_WCoM_ref [m/s]."""
+
+    def __init__(self, name: str, kin: RobotKinematics, *, gain: float, weight: float = 1.0,
+                 rows: Optional[Sequence[str]] = ("x", "y")) -> None:
+        self.rows = _row_indices(rows, COM_ROWS, f"task {name}")
+        super().__init__(name, len(self.rows), gain, weight)
+        self.p_ref = np.zeros(self.dim)
+
+    def set_reference(self, p_WCoM: np.ndarray, v_WCoM: Optional[np.ndarray] = None) -> None:
+        """p_WCoM [m] and v_WCoM [m/s], each either (dim,) or (3,)."""
+        self.p_ref = self._rows_of(p_WCoM)
+        self.feedforward = np.zeros(self.dim) if v_WCoM is None else self._rows_of(v_WCoM)
+
+    def _rows_of(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.size == 3:  # a full xyz vector
+            return x[self.rows]
+        if x.size == self.dim:
+            return x.copy()
+        raise ValueError(f"task {self.name}: expected 3 or {self.dim} values, got {x.size}")
+
+    def hold_current(self, kin: RobotKinematics) -> None:
+        self.set_reference(kin.com_position())
+
+    def evaluate(self, kin: RobotKinematics) -> tuple[np.ndarray, np.ndarray]:
+        return kin.com_jacobian()[self.rows], self.p_ref - kin.com_position()[self.rows]
+
+
+class BaseTask(Task):
+    """The paper's base_sub: height of root_link's origin [m] and its
+    orientation from roll/pitch/yaw [rad] (R_WB_ref = RollPitchYaw(rpy)).
+    Rows ("height", "roll", "pitch", "yaw") = v_WB.z and w_WB (world);
+    errors z_ref - z and log(R_WB_ref R_WB^T). The angular rows are the
+    world axes x, y, z: with all three the full orientation is regulated."""
+
+    def __init__(self, name: str, kin: RobotKinematics, *, gain: float, weight: float = 1.0,
+                 rows: Optional[Sequence[str]] = None) -> None:
+        self.rows = _row_indices(rows, BASE_ROWS, f"task {name}")
+        super().__init__(name, len(self.rows), gain, weight)
+        self.frame = kin.base_frame
+        self.height_ref = 0.0
+        self.R_WB_ref = np.eye(3)
+        self._frame_rows = np.array([5, 0, 1, 2])[self.rows]
+
+    def set_reference(self, base_ref: np.ndarray) -> None:
+        """base_ref (4,): height [m], roll, pitch, yaw [rad]."""
+        self.height_ref = float(base_ref[0])
+        self.R_WB_ref = rpy_to_rotation(base_ref[1:4])
+
+    def hold_current(self, kin: RobotKinematics) -> None:
+        R, p = kin.frame_pose(self.frame)
+        self.height_ref = float(p[2])
+        self.R_WB_ref = R.copy()
+
+    def evaluate(self, kin: RobotKinematics) -> tuple[np.ndarray, np.ndarray]:
+        R_WB, p_WB = kin.frame_pose(self.frame)
+        J = kin.frame_jacobian(self.frame)
+        r = rotation_log(self.R_WB_ref @ R_WB.T)
+        e = np.array([self.height_ref - p_WB[2], r[0], r[1], r[2]])
+        return J[self._frame_rows], e[self.rows]
+
+
+class PostureTask(Task):
+    """Joint angles of a subset of the 32 joints: q_ref - q [rad]; feed-forward
+    the reference rate qdot_ref [rad/s]. Constant Jacobian (selection)."""
+
+    def __init__(self, name: str, kin: RobotKinematics, joint_indices: Sequence[int], *,
+                 gain: float, weight: float = 1.0) -> None:
+        idx = np.asarray(joint_indices, dtype=int)
+        if idx.size == 0 or len(set(idx.tolist())) != idx.size:
+            raise ValueError(f"task {name}: joint indices must be non-empty and distinct")
+        super().__init__(name, idx.size, gain, weight)
+        self.joint_indices = idx
+        self.q_ref = np.zeros(idx.size)
+        self._J = np.zeros((idx.size, kin.num_velocities))
+        self._J[np.arange(idx.size), NUM_BASE_V + idx] = 1.0
+
+    @staticmethod
+    def joints_of(icub: IcubModel, groups: Sequence[str] = (),
+                  joints: Sequence[str] = ()) -> list[int]:
+        """Indices (into the 32) of the joints of `groups` plus `joints`."""
+        table = joint_groups()
+        names: list[str] = []
+        for g in groups:
+            if g not in table:
+                raise ValueError(f"unknown joint group {g!r}; groups: {sorted(table)}")
+            names += table[g]
+        for j in joints:
+            if j not in icub.joint_names:
+                raise ValueError(f"unknown joint {j!r}")
+            names.append(j)
+        return [icub.joint_names.index(n) for n in dict.fromkeys(names)]
+
+    def set_reference(self, q_ref: np.ndarray, qdot_ref: Optional[np.ndarray] = None) -> None:
+        """q_ref, qdot_ref: either (32,) (the task takes its rows) or (dim,)."""
+        self.q_ref = self._rows_of(q_ref)
+        self.feedforward = np.zeros(self.dim) if qdot_ref is None else self._rows_of(qdot_ref)
+
+    def _rows_of(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.size == 32:  # a full joint vector in JOINT_NAMES order
+            return x[self.joint_indices]
+        if x.size == self.dim:
+            return x.copy()
+        raise ValueError(f"task {self.name}: expected 32 or {self.dim} values, got {x.size}")
+
+    def hold_current(self, kin: RobotKinematics) -> None:
+        self.set_reference(kin.joint_positions())
+
+    def evaluate(self, kin: RobotKinematics) -> tuple[np.ndarray, np.ndarray]:
+        return self._J, self.q_ref - kin.joint_positions()[self.joint_indices]
+
+
+# ---------------------------------------------------------------- limits
+@dataclass
+class JointLimits:
+    """Joint position and speed limits as bounds on qdot over one tick dt:
+
+        clip(gain (q_lower - q) / dt, -v_limit, v_limit) <= qdot
+            <= clip(gain (q_upper - q) / dt, -v_limit, v_limit)
+
+    so q + qdot dt stays in [q_lower, q_upper] (gain in (0, 1]) and
+    |qdot| <= v_limit. From outside the range it moves back at most at
+    v_limit. The base velocity is free."""
+
+    q_lower: np.ndarray  # [rad]
+    q_upper: np.ndarray  # [rad]
+    v_limit: np.ndarray  # [rad/s]
+    gain: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.gain <= 1.0:
+            raise ValueError(f"joint-limit gain must be in (0, 1], got {self.gain}")
+        if np.any(self.q_lower >= self.q_upper) or np.any(self.v_limit <= 0):
+            raise ValueError("joint limits need q_lower < q_upper and v_limit > 0")
+
+    @staticmethod
+    def from_model(icub: IcubModel, gain: float = 1.0) -> "JointLimits":
+        return JointLimits(icub.q_lower.copy(), icub.q_upper.copy(), icub.v_limit.copy(), gain)
+
+    def velocity_bounds(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) (32,) bounds on qdot [rad/s] at joint angles q [rad]."""
+        k = self.gain / dt
+        lo = np.clip(k * (self.q_lower - q), -self.v_limit, self.v_limit)
+        hi = np.clip(k * (self.q_upper - q), -self.v_limit, self.v_limit)
+        return lo, hi
+
+
+__all__ = [
+    "BASE_ROWS", "COM_ROWS", "FRAME_ROWS", "BaseTask", "ComTask", "FramePoseTask",
+    "JointLimits", "PostureTask", "RobotKinematics", "Task", "quat_exp",
+    "quat_multiply", "quat_to_rotation", "rotation_log", "rotation_to_quat",
+    "rpy_to_rotation",
+]

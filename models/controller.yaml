@@ -1,0 +1,31 @@
+# DifferentialIkController configuration (typed: icub_teleop.diff_ik_controller.DifferentialIkConfig).
+#
+# The stack of the paper (Penco et al., Humanoids 2018, §IV), in its own syntax:
+# `+` soft (weighted) priority inside a level, `/` hard (strict) priority
+# between levels, highest first; `w*task` scales a task's weight.
+# Every task asks J v = gain * e + feed-forward (gain in 1/s; with the 4 ms
+# tick the discrete error decays by (1 - gain * period_s) per tick).
+# Joint position limits (as velocity bounds over the tick, scaled by
+# joint_limit_gain) and joint speed limits (models/icub.yaml) on every level.
+period_s: 0.004
+stack: "(lFoot + rFoot + head) / (com + base + torso + lArm + rArm)"
+damping: 1.0e-4            # weight of |v|^2 on every level
+joint_limit_gain: 0.5      # a tick may cover at most this fraction of the way to a limit
+integration: open_loop     # open_loop (own configuration) | measured (from plant_state)
+solver: active_set         # active_set | osqp | clarabel | eqp_osqp (benchmarks/bench_controller.py)
+velocity_feedforward: true # v_cmd = solved joint speeds, for the PD's damping term
+tasks:
+  # feet: each sole held at its pose at the controller's initialization (6D, world)
+  lFoot: {type: frame_pose, frame: l_sole, expressed_in: world, gain: 10.0, weight: 1.0}
+  rFoot: {type: frame_pose, frame: r_sole, expressed_in: world, gain: 10.0, weight: 1.0}
+  # joint postures: references from q_desired (retargeting mapper), feed-forward q_desired_rate
+  head: {type: posture, groups: [head], gain: 20.0, weight: 1.0}
+  torso: {type: posture, groups: [torso], gain: 20.0, weight: 1.0}
+  lArm: {type: posture, groups: [left_arm], gain: 20.0, weight: 1.0}
+  rArm: {type: posture, groups: [right_arm], gain: 20.0, weight: 1.0}
+  lLeg: {type: posture, groups: [left_leg], gain: 10.0, weight: 1.0}
+  rLeg: {type: posture, groups: [right_leg], gain: 10.0, weight: 1.0}
+  # CoM ground projection: p_WCoM_ref / v_WCoM_ref from the ZMP corrector
+  com: {type: com, rows: [x, y], gain: 10.0, weight: 10.0}
+  # base_sub: root_link height [m] and roll/pitch/yaw [rad] from the mapper (base_ref)
+  base: {type: base, rows: [height, roll, pitch, yaw], gain: 10.0, weight: 1.0}

@@ -1,0 +1,332 @@
+"""The prioritised QP cascade: parser, exactness of the active-set solver,
+hard and soft priorities, limits, solver agreement."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from pydrake.solvers import ClarabelSolver, MathematicalProgram
+
+from icub_teleop.diff_ik_controller import MakeKinematicPlant
+from icub_teleop.hqp import (
+    SOLVERS,
+    HierarchicalQp,
+    StackSyntaxError,
+    StackTerm,
+    format_stack,
+    parse_stack,
+    solve_box_eq_qp,
+)
+from icub_teleop.tasks import (
+    BaseTask,
+    ComTask,
+    FramePoseTask,
+    JointLimits,
+    PostureTask,
+    RobotKinematics,
+)
+
+PAPER = "(lFoot + rFoot + head) / (com + base + torso + lArm + rArm)"
+NAMES = ["lFoot", "rFoot", "head", "com", "base", "torso", "lArm", "rArm"]
+DT = 0.004
+
+
+# ---------------------------------------------------------------- parser
+def test_parse_the_papers_stack():
+    levels = parse_stack(PAPER, NAMES)
+    assert [[t.name for t in lev] for lev in levels] == [
+        ["lFoot", "rFoot", "head"], ["com", "base", "torso", "lArm", "rArm"]]
+    assert all(t.weight == 1.0 for lev in levels for t in lev)
+    assert parse_stack(format_stack(levels), NAMES) == levels
+
+
+def test_parse_weights_and_optional_parentheses():
+    levels = parse_stack("lFoot + rFoot / 0.5*com + 2e-1 * base / (torso)", NAMES)
+    assert levels == [[StackTerm("lFoot"), StackTerm("rFoot")],
+                      [StackTerm("com", 0.5), StackTerm("base", 0.2)],
+                      [StackTerm("torso")]]
+    assert format_stack(levels) == "(lFoot + rFoot) / (0.5*com + 0.2*base) / (torso)"
+
+
+@pytest.mark.parametrize("expr, message, position", [
+    ("(lFoot + rFoot + hed) / (com)", "unknown task 'hed'", 17),
+    ("(lFoot + rFoot", "expected '+' or ')', found end of expression", 14),
+    ("lFoot ++ rFoot", "expected a task name, found '+'", 7),
+    ("lFoot / / com", "expected a task name, found '/'", 8),
+    ("0.5 com", "expected '*' after a weight, found 'com'", 4),
+    ("0*com", "weight must be > 0", 0),
+    ("lFoot com", "expected '+', '/' or end of expression, found 'com'", 6),
+    ("lFoot + $com", "unexpected character '$'", 8),
+    ("   ", "empty stack", 0),
+    ("lFoot / (com + lFoot)", "task 'lFoot' appears twice", 15),
+    ("(lFoot) (com)", "expected '+', '/' or end of expression, found '('", 8),
+])
+def test_parser_errors_name_the_position(expr, message, position):
+    with pytest.raises(StackSyntaxError) as info:
+        parse_stack(expr, NAMES)
+    text = str(info.value)
+    assert message in text
+    assert f"at position {position}" in text
+    # the caret line points at the position
+    assert text.splitlines()[-1] == "    " + " " * position + "^"
+
+
+# ---------------------------------------------------------------- active set
+def _reference_qp(H, g, C, d, lo, hi, nb):
+    prog = MathematicalProgram()
+    x = prog.NewContinuousVariables(H.shape[0])
+    prog.AddQuadraticCost(H, g, x, is_convex=True)
+    if C is not None:
+        prog.AddLinearEqualityConstraint(C, d, x)
+    prog.AddBoundingBoxConstraint(lo[:nb], hi[:nb], x[:nb])
+    r = ClarabelSolver().Solve(prog)
+    assert r.is_success()
+    return r.GetSolution(x)
+
+
+def _kkt_residual(H, g, C, x, lo, hi):
+    """Stationarity violation with the best multipliers of the active bounds."""
+    grad = H @ x + g
+    at_lo = np.isclose(x, lo, atol=1e-10)
+    at_hi = np.isclose(x, hi, atol=1e-10)
+    free = ~(at_lo | at_hi)
+    fixed = at_lo & at_hi  # lo == hi: a multiplier of either sign
+    at_lo, at_hi = at_lo & ~fixed, at_hi & ~fixed
+    # grad = C' mu + lambda on active bounds (lambda >= 0 at lower, <= 0 at upper)
+    if C is not None:
+        mu = np.linalg.lstsq(C[:, free].T, grad[free], rcond=None)[0]
+        r = grad - C.T @ mu
+    else:
+        r = grad.copy()
+    viol = np.abs(r[free]).max(initial=0.0)
+    viol = max(viol, np.max(-r[at_lo], initial=0.0), np.max(r[at_hi], initial=0.0))
+    return viol
+
+
+def test_active_set_is_exact_against_clarabel():
+    """Random strictly convex QPs with boxes and (also rank-deficient)
+    equalities: same optimum as Clarabel, KKT satisfied to rounding,
+    feasible exactly; with and without (wrong) working-set guesses."""
+    rng = np.random.default_rng(1)
+    for trial in range(150):
+        n, nb = 20, 15
+        m = int(rng.integers(0, 8))
+        A = rng.standard_normal((25, n))
+        H = 2 * (A.T @ A + 1e-3 * np.eye(n))
+        g = rng.standard_normal(n) * 5
+        lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
+        lo[:nb], hi[:nb] = -rng.uniform(0, 1, nb), rng.uniform(0, 1, nb)
+        lo[0] = hi[0] = 0.3  # a fixed variable
+        x0 = np.zeros(n)
+        x0[:nb] = rng.uniform(lo[:nb], hi[:nb])
+        C = d = None
+        if m:
+            C = rng.standard_normal((m, n))
+            if m > 3:
+                C[-1] = C[0] + 2 * C[1]  # rank deficient, consistent
+            d = C @ x0
+        guess = None
+        if trial % 2:
+            guess = (rng.uniform(size=n) < 0.2, rng.uniform(size=n) < 0.2)
+        r = solve_box_eq_qp(H, g, C, d, lo, hi, x0, guess=guess)
+        assert r.success, trial
+        assert np.all(r.x[:nb] >= lo[:nb]) and np.all(r.x[:nb] <= hi[:nb])
+        if C is not None:
+            assert np.abs(C @ r.x - d).max() < 1e-9
+        assert _kkt_residual(H, g, C, r.x, lo, hi) < 1e-7 * (1 + np.abs(g).max())
+        xs = _reference_qp(H, g, C if m <= 3 else (C[:-1] if C is not None else None),
+                           d if m <= 3 else (d[:-1] if d is not None else None), lo, hi, nb)
+        f = lambda v: 0.5 * v @ H @ v + g @ v  # noqa: E731
+        assert f(r.x) <= f(xs) + 1e-9 * (1 + abs(f(xs)))
+        np.testing.assert_allclose(r.x, xs, atol=1e-4)
+
+
+def test_active_set_accepts_a_right_guess_in_one_face():
+    rng = np.random.default_rng(2)
+    n = 10
+    A = rng.standard_normal((12, n))
+    H, g = 2 * A.T @ A + 1e-3 * np.eye(n), 10 * rng.standard_normal(n)
+    lo, hi = -np.ones(n), np.ones(n)
+    r = solve_box_eq_qp(H, g, None, None, lo, hi, np.zeros(n))
+    assert r.at_lower.any() or r.at_upper.any()
+    again = solve_box_eq_qp(H, g, None, None, lo, hi, np.zeros(n),
+                            guess=(r.at_lower, r.at_upper))
+    assert again.guessed and again.iterations == 1
+    np.testing.assert_allclose(again.x, r.x, atol=1e-12)
+
+
+# ---------------------------------------------------------------- on iCub
+@pytest.fixture(scope="module")
+def kin():
+    plant, icub = MakeKinematicPlant()
+    return RobotKinematics(plant, icub)
+
+
+def paper_tasks(kin: RobotKinematics) -> dict:
+    icub = kin.icub
+    groups = {"head": ["head"], "torso": ["torso"], "lArm": ["left_arm"], "rArm": ["right_arm"]}
+    tasks = {"lFoot": FramePoseTask("lFoot", kin, "l_sole", gain=10.0),
+             "rFoot": FramePoseTask("rFoot", kin, "r_sole", gain=10.0),
+             "com": ComTask("com", kin, gain=10.0, weight=10.0),
+             "base": BaseTask("base", kin, gain=10.0)}
+    for name, gr in groups.items():
+        tasks[name] = PostureTask(name, kin, PostureTask.joints_of(icub, gr), gain=20.0)
+    return tasks
+
+
+def start(kin: RobotKinematics) -> np.ndarray:
+    q = kin.plant.GetPositions(kin.plant.CreateDefaultContext())
+    kin.set_positions(q)
+    return q
+
+
+def random_references(tasks, kin, rng, beyond: float = 1.0):
+    """References up to `beyond` rad past the joint ranges, a CoM 0.3 m off,
+    a random base, feed-forwards up to 10x the speed limits."""
+    icub = kin.icub
+    q_ref = rng.uniform(icub.q_lower - beyond, icub.q_upper + beyond)
+    qd_ref = rng.uniform(-10, 10, 32) * icub.v_limit
+    for t in tasks.values():
+        if isinstance(t, PostureTask):
+            t.set_reference(q_ref, qd_ref)
+    tasks["com"].set_reference(kin.com_position()[:2] + rng.uniform(-0.3, 0.3, 2),
+                               rng.uniform(-1, 1, 2))
+    R, p = kin.frame_pose(kin.base_frame)
+    tasks["base"].set_reference(np.array([p[2] + rng.uniform(-0.2, 0.1), *rng.uniform(-0.5, 0.5, 2),
+                                          np.pi + rng.uniform(-0.5, 0.5)]))
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_solvers_agree_on_the_papers_stack(kin, solver):
+    """Every solver gives the active-set solution on the same problems
+    (bounds active), and respects the bounds."""
+    rng = np.random.default_rng(21)
+    tasks = paper_tasks(kin)
+    limits = JointLimits.from_model(kin.icub, 0.5)
+    exact = HierarchicalQp.from_stack(PAPER, tasks, 38, np.arange(6, 38), solver="active_set")
+    other = HierarchicalQp.from_stack(PAPER, tasks, 38, np.arange(6, 38), solver=solver)
+    q0 = start(kin)
+    for t in ("lFoot", "rFoot"):
+        tasks[t].hold_current(kin)
+    for _ in range(8):
+        q = q0.copy()
+        q[kin.joint_q_index] = rng.uniform(kin.icub.q_lower, kin.icub.q_upper)
+        kin.set_positions(q)
+        random_references(tasks, kin, rng)
+        lo, hi = limits.velocity_bounds(kin.joint_positions(), DT)
+        a = exact.solve(kin, lo, hi)
+        b = other.solve(kin, lo, hi)
+        assert a.success and b.success
+        assert np.any(np.isclose(a.v[6:], lo) | np.isclose(a.v[6:], hi))  # bounds active
+        np.testing.assert_allclose(b.v, a.v, atol=2e-4 * (1 + np.abs(a.v).max()))
+        np.testing.assert_allclose(b.residual, a.residual, rtol=1e-4, atol=1e-6)
+        assert np.all(b.v[6:] >= lo - 1e-12) and np.all(b.v[6:] <= hi + 1e-12)
+
+
+def _residuals(kin, levels, lo, hi, solver):
+    hqp = HierarchicalQp(levels, 38, np.arange(6, 38), solver=solver)
+    r = hqp.solve(kin, lo, hi)
+    assert r.success
+    return r, {t.name: hqp.task_residual(t, r.v) for lev in levels for t, _ in lev}
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("reach", [0.05, 0.5])  # 0.5 m: the bounds stop the CoM task
+def test_hard_priority_holds_and_swapping_swaps_the_winner(kin, solver, reach):
+    """CoM 3D task vs. holding every joint and the base's 6D pose (all of v):
+    adding the conflicting task below changes the higher level's residual by
+    < 1e-6; swapping the levels makes the other task win."""
+    icub = kin.icub
+    start(kin)
+    com = ComTask("com", kin, gain=10.0, rows=["x", "y", "z"])
+    com.set_reference(kin.com_position() + [reach, -reach / 2, -reach / 3])
+    hold = PostureTask("hold", kin, np.arange(32), gain=10.0)
+    hold.hold_current(kin)
+    base = FramePoseTask("base", kin, "root_link", gain=10.0)
+    base.hold_current(kin)
+    lo, hi = JointLimits.from_model(icub, 0.5).velocity_bounds(kin.joint_positions(), DT)
+    alone, r_alone = _residuals(kin, [[(com, 1.0)]], lo, hi, solver)
+    below, r_below = _residuals(kin, [[(com, 1.0)], [(hold, 1.0), (base, 1.0)]], lo, hi, solver)
+    assert abs(r_below["com"] - r_alone["com"]) < 1e-6
+    assert abs(below.residual[0] - alone.residual[0]) < 1e-6
+    _, r_hold_alone = _residuals(kin, [[(hold, 1.0), (base, 1.0)]], lo, hi, solver)
+    _, r_swap = _residuals(kin, [[(hold, 1.0), (base, 1.0)], [(com, 1.0)]], lo, hi, solver)
+    assert abs(r_swap["hold"] - r_hold_alone["hold"]) < 1e-6
+    assert abs(r_swap["base"] - r_hold_alone["base"]) < 1e-6
+    # a real conflict (the robot's base and joints must move for the CoM),
+    # and who wins swaps
+    swap, _ = _residuals(kin, [[(hold, 1.0), (base, 1.0)], [(com, 1.0)]], lo, hi, solver)
+    b_com = np.linalg.norm(com.target(kin)[1])
+    held_below = below.residual[1]  # hold + base, below the CoM
+    held_above = swap.residual[0]  # hold + base, above it
+    assert held_below > 0.05 * b_com and r_swap["com"] > 0.9 * b_com
+    assert r_below["com"] < r_swap["com"] - 0.3 * b_com
+    assert held_above < 1e-3 * held_below
+    if reach == 0.05:  # reachable: the winner is met up to the damping
+        assert r_below["com"] < 1e-3 * b_com
+
+
+def test_soft_priority_trades_off_by_weight(kin):
+    """Two posture tasks on the same joints in one level: the solution is the
+    weighted mean of what they ask, (w_a b_a + w_b b_b) / (w_a + w_b + damping)."""
+    icub = kin.icub
+    start(kin)
+    idx = PostureTask.joints_of(icub, ["torso"])
+    q = kin.joint_positions()
+    a = PostureTask("a", kin, idx, gain=1.0, weight=2.0)
+    b = PostureTask("b", kin, idx, gain=1.0)
+    qa, qb = q.copy(), q.copy()
+    qa[idx] += 0.2
+    qb[idx] -= 0.1
+    a.set_reference(qa)
+    b.set_reference(qb)
+    lo, hi = -icub.v_limit, icub.v_limit
+    damping = 1e-4
+    shares = []
+    for wa_stack in (0.25, 1.0, 4.0):
+        hqp = HierarchicalQp([[(a, wa_stack), (b, 1.0)]], 38, np.arange(6, 38), damping=damping)
+        r = hqp.solve(kin, lo, hi)
+        wa, wb = 2.0 * wa_stack, 1.0
+        expected = (wa * 0.2 + wb * -0.1) / (wa + wb + damping)
+        np.testing.assert_allclose(r.v[6 + np.array(idx)], expected, atol=1e-10)
+        shares.append(r.v[6 + idx[0]])
+    assert shares[0] < shares[1] < shares[2]  # more weight on a, closer to a
+    # the same through the stack syntax
+    hqp = HierarchicalQp.from_stack("0.25*a + b", {"a": a, "b": b}, 38, np.arange(6, 38),
+                                    damping=damping)
+    np.testing.assert_allclose(hqp.solve(kin, lo, hi).v[6 + idx[0]], shares[0], atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**32 - 1), beyond=st.floats(0.0, 3.0), gain=st.sampled_from([0.5, 1.0]))
+def test_limits_hold_for_any_target(kin, seed, beyond, gain):
+    """References beyond the ranges and feed-forwards beyond the speed limits:
+    the solution keeps q + v dt in the range and |v| within the limits."""
+    rng = np.random.default_rng(seed)
+    icub = kin.icub
+    tasks = paper_tasks(kin)
+    q = start(kin)
+    for t in ("lFoot", "rFoot"):
+        tasks[t].hold_current(kin)
+    q[kin.joint_q_index] = rng.uniform(icub.q_lower, icub.q_upper)
+    kin.set_positions(q)
+    random_references(tasks, kin, rng, beyond)
+    hqp = HierarchicalQp.from_stack(PAPER, tasks, 38, np.arange(6, 38))
+    limits = JointLimits.from_model(icub, gain)
+    lo, hi = limits.velocity_bounds(kin.joint_positions(), DT)
+    r = hqp.solve(kin, lo, hi)
+    assert r.success
+    qd = r.v[6:]
+    assert np.all(np.abs(qd) <= icub.v_limit * (1 + 1e-12))
+    q1 = kin.joint_positions() + qd * DT
+    assert np.all(q1 >= icub.q_lower - 1e-12) and np.all(q1 <= icub.q_upper + 1e-12)
+
+
+def test_stack_errors_and_bad_arguments(kin):
+    tasks = paper_tasks(kin)
+    with pytest.raises(StackSyntaxError, match="unknown task 'lHand'"):
+        HierarchicalQp.from_stack("(lFoot) / (lHand)", tasks, 38, np.arange(6, 38))
+    with pytest.raises(ValueError, match="unknown solver"):
+        HierarchicalQp.from_stack(PAPER, tasks, 38, np.arange(6, 38), solver="gurobi")
+    with pytest.raises(ValueError, match="damping"):
+        HierarchicalQp.from_stack(PAPER, tasks, 38, np.arange(6, 38), damping=0.0)
