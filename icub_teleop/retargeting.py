@@ -214,7 +214,7 @@ class ComConfig:
     scale_human_range: bool = True
     robot_margin_m: float = 0.02
     offset_range: list[float] = field(default_factory=lambda: [0.0, 1.0])
-    orthogonal_reference: str = "feet_line"
+    orthogonal_reference: str = "start"  # project default: no jump at the start
 
 
 @dataclass

@@ -254,7 +254,9 @@ def test_start_anchored_reference_maps_the_start_onto_the_robot_start(targets):
     s = run_frames(r, [NPOSE])
     assert s.output.p_WCoM_desired == pytest.approx(targets.p_WCoM_start[:2], abs=1e-9)
     # the paper's map does not (the synthetic operator's CoM is over its ankles)
-    s2 = run_frames(retargeter(targets), [NPOSE])
+    paper = RetargetingConfig()
+    paper.com.orthogonal_reference = "feet_line"
+    s2 = run_frames(Retargeter(targets, paper, None, START), [NPOSE])
     assert abs(s2.output.p_WCoM_desired[0] - targets.p_WCoM_start[0]) > 0.01
 
 
