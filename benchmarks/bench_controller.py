@@ -64,7 +64,8 @@ class UpperBodyReference(LeafSystem):
         else:
             self.A = np.minimum(amplitude, 0.5 * (hi - lo))
             self.c = np.clip(self.q0[idx], lo + self.A, hi - self.A)
-        self.DeclareVectorOutputPort("q_desired", 32, lambda c, o: o.SetFromVector(self.at(c.get_time())[0]))
+        self.DeclareVectorOutputPort("q_desired", 32,
+                                     lambda c, o: o.SetFromVector(self.at(c.get_time())[0]))
         self.DeclareVectorOutputPort("q_desired_rate", 32,
                                      lambda c, o: o.SetFromVector(self.at(c.get_time())[1]))
 
@@ -191,7 +192,8 @@ def run_pink(ticks: int, backend: str, overshoot: float = 0.0) -> dict:
     com = ComTask(cost=np.sqrt(t_cfg["com"].weight) * np.array([1.0, 1.0, 0.0]),
                   gain=t_cfg["com"].gain * dt)
     com.set_target(pin.centerOfMass(model, data, q))
-    base = FrameTask("root_link", position_cost=np.sqrt(t_cfg["base"].weight) * np.array([0, 0, 1.0]),
+    base = FrameTask("root_link",
+                     position_cost=np.sqrt(t_cfg["base"].weight) * np.array([0, 0, 1.0]),
                      orientation_cost=np.sqrt(t_cfg["base"].weight), gain=t_cfg["base"].gain * dt)
     base.set_target_from_configuration(conf)
     names = joint_groups()
@@ -242,7 +244,8 @@ def _row(name: str, s: dict) -> str:
 
 
 def main(argv=None) -> int:
-    logging.getLogger().setLevel(logging.ERROR)  # pink warns on every tick its OSQP leaves q a hair outside a limit
+    # pink logs a warning on every tick its OSQP leaves q a hair outside a limit
+    logging.getLogger().setLevel(logging.ERROR)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=2000)
     ap.add_argument("--json", default=None, help="write the results here")

@@ -245,7 +245,8 @@ class DifferentialIkController(LeafSystem):
     # ------------------------------------------------------------ helpers
     def status_names(self) -> list[str]:
         L = self.num_levels
-        return ([f"level{k + 1}_ok" for k in range(L)] + [f"level{k + 1}_residual" for k in range(L)]
+        return ([f"level{k + 1}_ok" for k in range(L)]
+                + [f"level{k + 1}_residual" for k in range(L)]
                 + ["tick_ms", "fallback_count", "solver_fallback_count"])
 
     def _hold_command(self, q: np.ndarray) -> np.ndarray:

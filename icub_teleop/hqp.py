@@ -18,13 +18,18 @@ tasks.JointLimits). Within a level the tasks add with their weights (soft
 priority); `/` between levels is the strict (hard) priority.
 
 Solvers (`solver=`), all on the same problem:
-- "active_set" (default): an exact primal active-set method on the box plus
-  the equalities (`solve_box_eq_qp`), null space by SVD, warm-started from the
-  previous level's optimum (level 1: from the previous tick's solution, with
-  its active bounds). Exact to rounding; falls back to the MathematicalProgram
-  path (Clarabel: OSQP hits its iteration limit on the degenerate levels
-  where the active set needs this) on a level it cannot finish (counted in
-  the result).
+- "active_set" (default): an exact active-set method on the box plus the
+  equalities (`solve_box_eq_qp`). Each level first tries the previous
+  tick's working set (one KKT solve; accepted only if it satisfies the KKT
+  conditions, then it is the optimum) and repairs a wrong guess with a few
+  primal-dual active-set updates; otherwise a primal active-set method from
+  a feasible point (the previous level's optimum), its working set kept
+  linearly independent of the equalities so that degenerate faces (leg
+  joints at their bounds under the feet equalities) cannot make it cycle.
+  Each level's answer is checked (finite, in the box, on the equalities);
+  a level it cannot finish within its iteration cap goes to the
+  MathematicalProgram path with Clarabel (OSQP hits its iteration limit on
+  such degenerate levels), counted in the result.
 - "osqp", "clarabel": one MathematicalProgram per level, built once; each
   tick only UpdateCoefficients / set_bounds on its bindings, warm-started with
   the previous tick's solution (OSQP uses it; Clarabel, interior point, not).
@@ -42,6 +47,8 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
+from scipy.linalg.lapack import dgesv as _dgesv
+from scipy.linalg.lapack import dposv as _dposv
 from pydrake.solvers import (
     ChooseBestSolver,
     ClarabelSolver,
@@ -72,7 +79,8 @@ _TOKEN = re.compile(r"\s*(?:(?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)"
 
 
 def _error(expr: str, pos: int, msg: str) -> StackSyntaxError:
-    return StackSyntaxError(f"stack {expr!r}: {msg} at position {pos}\n    {expr}\n    {' ' * pos}^")
+    caret = " " * pos + "^"
+    return StackSyntaxError(f"stack {expr!r}: {msg} at position {pos}\n    {expr}\n    {caret}")
 
 
 def parse_stack(expr: str, known: Optional[Sequence[str]] = None) -> list[list[StackTerm]]:
@@ -120,7 +128,8 @@ def parse_stack(expr: str, known: Optional[Sequence[str]] = None) -> list[list[S
             take("op", "*", "'*' after a weight")
         name = take("name", what="a task name")
         if known is not None and name[1] not in known:
-            raise _error(expr, name[2], f"unknown task {name[1]!r} (known: {', '.join(sorted(known))})")
+            raise _error(expr, name[2],
+                         f"unknown task {name[1]!r} (known: {', '.join(sorted(known))})")
         return StackTerm(name[1], weight)
 
     def level() -> list[tuple[StackTerm, int]]:
@@ -168,9 +177,6 @@ class BoxQpResult:
     at_lower: np.ndarray  # bool (n,): the final working set
     at_upper: np.ndarray
     guessed: bool = False  # the guess was optimal
-
-
-from scipy.linalg.lapack import dgesv as _dgesv, dposv as _dposv  # noqa: E402
 
 
 def _spd_solve(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -564,7 +570,9 @@ class HierarchicalQp:
         opts = SolverOptions()
         opts.SetOption(OsqpSolver().solver_id(), "eps_abs", osqp_eps)
         opts.SetOption(OsqpSolver().solver_id(), "eps_rel", osqp_eps)
-        opts.SetOption(OsqpSolver().solver_id(), "polishing", 1)
+        # no polishing: OSQP 1.x prints a line whenever polishing finds no
+        # active set (every tick); eps 1e-7 meets the tests' tolerances
+        opts.SetOption(OsqpSolver().solver_id(), "polishing", 0)
         opts.SetOption(OsqpSolver().solver_id(), "verbose", 0)
         mp_solver = "clarabel" if solver == "active_set" else solver
         self._mp = [_MpLevel(self.n, self.bounded, int(self.row_start[k]), mp_solver, opts)

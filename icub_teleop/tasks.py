@@ -227,7 +227,8 @@ class Task:
         return J, self.gain * e + self.feedforward
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}({self.name!r}, dim={self.dim}, gain={self.gain}, weight={self.weight})"
+        return (f"{type(self).__name__}({self.name!r}, dim={self.dim}, gain={self.gain}, "
+                f"weight={self.weight})")
 
 
 def _row_indices(rows: Optional[Sequence[str]], names: Sequence[str], what: str) -> np.ndarray:

@@ -170,7 +170,8 @@ def test_static_posture_targets_decay_at_the_task_gain(controller, model):
     assert np.abs(c["lFoot"]).max() < 1e-6 and np.abs(c["rFoot"]).max() < 1e-6
 
 
-@pytest.mark.parametrize("task, offset", [("com", [0.01, -0.005]), ("base", [-0.01, 0.02, -0.02, 0.03])])
+@pytest.mark.parametrize("task, offset", [("com", [0.01, -0.005]),
+                                          ("base", [-0.01, 0.02, -0.02, 0.03])])
 def test_cartesian_targets_decay_at_their_gains(model, task, offset):
     """Under the feet, alone on level 2, the CoM and base targets' errors
     decay as e^{-K' t}, K' = -ln(1 - K dt)/dt (within 5 % of the gain K)."""
@@ -197,7 +198,8 @@ def test_cartesian_targets_decay_at_their_gains(model, task, offset):
     assert max(np.abs(f).max() for f in feet.values()) < 1e-4
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**32 - 1), beyond=st.floats(0.0, 2.0),
        rate_factor=st.floats(0.0, 20.0))
 def test_commands_never_leave_the_ranges_or_exceed_the_speed_limits(controller, model, seed,

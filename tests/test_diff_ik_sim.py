@@ -43,8 +43,10 @@ class UpperBodyReference(LeafSystem):
         lo, hi = q_lower[idx] + np.radians(3), q_upper[idx] - np.radians(3)
         self.A = np.minimum(amplitude, 0.5 * (hi - lo))
         self.c = np.clip(self.q0[idx], lo + self.A, hi - self.A)
-        self.DeclareVectorOutputPort("q", 32, lambda c, o: o.SetFromVector(self.at(c.get_time())[0]))
-        self.DeclareVectorOutputPort("qd", 32, lambda c, o: o.SetFromVector(self.at(c.get_time())[1]))
+        self.DeclareVectorOutputPort("q", 32,
+                                     lambda c, o: o.SetFromVector(self.at(c.get_time())[0]))
+        self.DeclareVectorOutputPort("qd", 32,
+                                     lambda c, o: o.SetFromVector(self.at(c.get_time())[1]))
 
     def at(self, t):
         u = min(max(t, 0.0), 1.0)

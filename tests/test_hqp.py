@@ -297,7 +297,8 @@ def test_soft_priority_trades_off_by_weight(kin):
     np.testing.assert_allclose(hqp.solve(kin, lo, hi).v[6 + idx[0]], shares[0], atol=1e-12)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**32 - 1), beyond=st.floats(0.0, 3.0), gain=st.sampled_from([0.5, 1.0]))
 def test_limits_hold_for_any_target(kin, seed, beyond, gain):
     """References beyond the ranges and feed-forwards beyond the speed limits:
