@@ -19,7 +19,9 @@ Integration mode (config `integration`):
   tasks hold them, so the commands are smooth and exactly within the
   limits. This is how OpenSoT drives the real iCub in position mode, and
   how the paper ran. Balance feedback comes from outside: the ZMP corrector
-  reads the measured CoM.
+  reads the measured CoM. Measured on the standing robot with 15 deg, 0.5 Hz
+  upper-body references (tests/test_diff_ik_sim.py): joint RMSE 0.5 deg
+  open loop vs 1.2 deg from the measured state.
 - "measured": each tick starts from the measured q (base pose and joints).
   It closes the loop on the Cartesian tasks (e.g. the real base orientation)
   at the price of the above; kept for robots or simulations with stiff,
@@ -179,6 +181,10 @@ class DifferentialIkController(LeafSystem):
       p_WCoM_ref      (2 or 3, the com task's rows) CoM reference [m]
       v_WCoM_ref      (same) CoM velocity feed-forward [m/s]
       base_ref        (4) base height [m], roll, pitch, yaw [rad] of root_link
+    The kinematics context and the QP warm starts live in this object (caches:
+    the active-set result does not depend on them), so one instance serves
+    one simulation at a time.
+
     Output ports (read from the discrete state):
       desired_state   (64) [q_cmd (32) rad, v_cmd (32) rad/s] for the PD actuators
       status          (2 L + 3) ok per level (1/0), residual per level
@@ -224,6 +230,7 @@ class DifferentialIkController(LeafSystem):
         self._a_base = slice(7 * nf + 3, 7 * nf + 7)
         self._a_q = slice(7 * nf + 7, 7 * nf + 39)
         q_default = plant.GetPositions(plant.CreateDefaultContext())
+        self._q_default = q_default
 
         self._plant_state = self.DeclareVectorInputPort("plant_state", nq + nv)
         self._q_desired = self.DeclareVectorInputPort("q_desired", 32)
@@ -299,8 +306,12 @@ class DifferentialIkController(LeafSystem):
 
     # ------------------------------------------------------------ events
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
+        """Anchor the configuration and the feet at the measured state (the
+        plant's default configuration if the measurement is not finite)."""
         x = self._plant_state.Eval(context)
         q0 = np.array(x[:self.nq])
+        if not np.all(np.isfinite(q0)):  # never anchor on a broken measurement
+            q0 = self._q_default.copy()
         discrete_state.get_mutable_vector(self._q_index).SetFromVector(q0)
         discrete_state.get_mutable_vector(self._cmd_index).SetFromVector(self._hold_command(q0))
         discrete_state.get_mutable_vector(self._status_index).SetZero()

@@ -261,6 +261,19 @@ def test_a_non_finite_reference_holds_the_last_command_and_is_counted(controller
     assert np.abs(run.out("desired_state")[32:]).max() > 0.0
 
 
+def test_a_broken_measurement_at_initialization_is_not_anchored(controller, model):
+    plant, icub = model
+    run = Run(controller, plant)
+    x = run.x0.copy()
+    x[3] = np.nan
+    controller.GetInputPort("plant_state").FixValue(run.context, x)
+    run.sim.Initialize()
+    run.tick()
+    cmd = run.out("desired_state")
+    assert np.all(np.isfinite(cmd)) and np.all(np.isfinite(run.out("configuration")))
+    np.testing.assert_allclose(cmd[:32], run.q0[icub.q_index], atol=1e-9)
+
+
 def test_measured_mode_starts_every_tick_from_the_measured_state(model):
     plant, icub = model
     cfg = dataclasses.replace(load_controller_config(), integration="measured")
