@@ -49,10 +49,12 @@ MOTIONS = {"inside_ranges": 0.0, "beyond_limits": 0.25}
 class UpperBodyReference(LeafSystem):
     """q_ref(t) = q0 + s(t) (c + A sin(w t + phi) - q0) on the upper-body
     joints (s: smoothstep over 1 s), inside the commanded ranges; outputs
-    q_desired (32) [rad] and q_desired_rate (32) [rad/s]."""
+    q_desired (32) [rad] and q_desired_rate (32) [rad/s]. The outputs read a
+    table made at construction for the ticks k * period_s (as the mapper's
+    outputs read its state), so the controller's tick does not time them."""
 
     def __init__(self, q0, idx, q_lower, q_upper, amplitude, freq_hz=0.5, margin=np.radians(3),
-                 overshoot: float = 0.0):
+                 overshoot: float = 0.0, period_s: float = 0.004, duration_s: float = 60.0):
         super().__init__()
         self.q0, self.idx = np.asarray(q0, float), np.asarray(idx)
         self.w = 2 * np.pi * freq_hz
@@ -64,10 +66,17 @@ class UpperBodyReference(LeafSystem):
         else:
             self.A = np.minimum(amplitude, 0.5 * (hi - lo))
             self.c = np.clip(self.q0[idx], lo + self.A, hi - self.A)
+        self.period_s = period_s
+        table = [self.at(k * period_s) for k in range(int(duration_s / period_s) + 1)]
+        self._q = np.array([t[0] for t in table])
+        self._qd = np.array([t[1] for t in table])
         self.DeclareVectorOutputPort("q_desired", 32,
-                                     lambda c, o: o.SetFromVector(self.at(c.get_time())[0]))
+                                     lambda c, o: o.SetFromVector(self._q[self._k(c)]))
         self.DeclareVectorOutputPort("q_desired_rate", 32,
-                                     lambda c, o: o.SetFromVector(self.at(c.get_time())[1]))
+                                     lambda c, o: o.SetFromVector(self._qd[self._k(c)]))
+
+    def _k(self, context) -> int:
+        return min(int(round(context.get_time() / self.period_s)), len(self._q) - 1)
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         u = min(max(t, 0.0), 1.0)
@@ -101,8 +110,9 @@ def run_ours(solver: str, ticks: int, overshoot: float = 0.0) -> dict:
     q0 = plant.GetPositions(plant.CreateDefaultContext())
     amp = np.array([np.radians(4.0) if "wrist" in icub.joint_names[j] else np.radians(15.0)
                     for j in idx])
-    ref = builder.AddSystem(UpperBodyReference(q0[icub.q_index], idx, icub.q_lower,
-                                               icub.q_upper, amp, overshoot=overshoot))
+    ref = builder.AddSystem(UpperBodyReference(
+        q0[icub.q_index], idx, icub.q_lower, icub.q_upper, amp, overshoot=overshoot,
+        period_s=cfg.period_s, duration_s=(ticks + 2) * cfg.period_s))
     builder.Connect(ref.GetOutputPort("q_desired"), ctrl.GetInputPort("q_desired"))
     builder.Connect(ref.GetOutputPort("q_desired_rate"), ctrl.GetInputPort("q_desired_rate"))
     builder.ExportInput(ctrl.GetInputPort("plant_state"), "plant_state")
@@ -205,7 +215,7 @@ def run_pink(ticks: int, backend: str, overshoot: float = 0.0) -> dict:
     amp = np.array([np.radians(4.0) if "wrist" in icub.joint_names[j] else np.radians(15.0)
                     for j in idx])
     ref = UpperBodyReference(qd[icub.q_index], idx, icub.q_lower, icub.q_upper, amp,
-                             overshoot=overshoot)
+                             overshoot=overshoot, period_s=dt, duration_s=0.0)
     tasks = [*feet, com, base, posture]
     tick, fk, solve, viol = [], [], [], []
     for k in range(ticks):

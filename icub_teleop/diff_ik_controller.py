@@ -231,6 +231,7 @@ class DifferentialIkController(LeafSystem):
         self._a_q = slice(7 * nf + 7, 7 * nf + 39)
         q_default = plant.GetPositions(plant.CreateDefaultContext())
         self._q_default = q_default
+        self._anchor_key = b""
 
         self._plant_state = self.DeclareVectorInputPort("plant_state", nq + nv)
         self._q_desired = self.DeclareVectorInputPort("q_desired", 32)
@@ -274,16 +275,19 @@ class DifferentialIkController(LeafSystem):
 
     def _references(self, context: Context, anchors: np.ndarray) -> bool:
         """Set every task's reference; False if a used reference is not finite."""
-        for i, t in enumerate(self._frames):
-            a = anchors[self._a_frames][7 * i:7 * i + 7]
-            t.set_reference(quat_to_rotation(a[:4]), a[4:])
+        key = anchors.tobytes()
+        if key != self._anchor_key:  # the feet poses change only at initialization
+            for i, t in enumerate(self._frames):
+                a = anchors[self._a_frames][7 * i:7 * i + 7]
+                t.set_reference(quat_to_rotation(a[:4]), a[4:])
+            self._anchor_key = key
         q_des = (self._q_desired.Eval(context) if self._q_desired.HasValue(context)
                  else anchors[self._a_q])
         qd_des = (self._q_desired_rate.Eval(context) if self._q_desired_rate.HasValue(context)
                   else None)
         rows = self._posture_rows
-        if not np.all(np.isfinite(q_des[rows])) or (
-                qd_des is not None and not np.all(np.isfinite(qd_des[rows]))):
+        if not np.isfinite(q_des[rows]).all() or (
+                qd_des is not None and not np.isfinite(qd_des[rows]).all()):
             return False
         for t in self._postures:
             t.set_reference(q_des, qd_des)
@@ -291,14 +295,14 @@ class DifferentialIkController(LeafSystem):
             p = (self._p_com.Eval(context) if self._p_com.HasValue(context)
                  else anchors[self._a_com][self._com_rows])
             v = self._v_com.Eval(context) if self._v_com.HasValue(context) else None
-            if not np.all(np.isfinite(p)) or (v is not None and not np.all(np.isfinite(v))):
+            if not np.isfinite(p).all() or (v is not None and not np.isfinite(v).all()):
                 return False
             for t in self._coms:
                 t.set_reference(p, v)
         if self._bases:
             b = (self._base_ref.Eval(context) if self._base_ref.HasValue(context)
                  else anchors[self._a_base])
-            if not np.all(np.isfinite(b)):
+            if not np.isfinite(b).all():
                 return False
             for t in self._bases:
                 t.set_reference(b)
@@ -334,7 +338,7 @@ class DifferentialIkController(LeafSystem):
         ok = np.zeros(L)
         residual = np.full(L, np.nan)
         solved = False
-        if self._references(context, anchors) and np.all(np.isfinite(q)):
+        if self._references(context, anchors) and np.isfinite(q).all():
             kin = self.kin
             kin.set_positions(q)
             lo, hi = self.limits.velocity_bounds(kin.joint_positions(), self.dt)

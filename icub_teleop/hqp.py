@@ -525,7 +525,7 @@ class HqpResult:
 
     @property
     def success(self) -> bool:
-        return bool(self.ok.all() and np.all(np.isfinite(self.v)))
+        return bool(self.ok.all() and np.isfinite(self.v).all())
 
 
 class HierarchicalQp:
@@ -656,10 +656,10 @@ class HierarchicalQp:
     def _valid(self, x, C, d, lower, upper, box_tol: float, eq_tol: float) -> bool:
         """Finite, inside the box (within box_tol) and on the higher levels'
         equalities (within eq_tol relative to |d|)."""
-        if x is None or not np.all(np.isfinite(x)):
+        if x is None or not np.isfinite(x).all():
             return False
         xb = x[self.bounded]
-        if np.any(xb < lower - box_tol) or np.any(xb > upper + box_tol):
+        if (xb < lower - box_tol).any() or (xb > upper + box_tol).any():
             return False
         if C is not None and C.shape[0]:
             if np.abs(C @ x - d).max() > eq_tol * (1.0 + np.abs(d).max()):

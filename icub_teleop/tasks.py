@@ -125,6 +125,7 @@ class RobotKinematics:
         self.num_velocities = len(self.v_columns)  # 38
         self.joint_q_index = np.asarray(icub.q_index)
         self._instances = [icub.model_instance]
+        self._mass = plant.CalcTotalMass(self.context, self._instances)
         self._zero = np.zeros(3)
         self.q = plant.GetPositions(self.context).copy()
         self._cache: dict = {}
@@ -175,14 +176,25 @@ class RobotKinematics:
         return p
 
     def com_jacobian(self) -> np.ndarray:
-        """(3, 38) Jacobian of v_WCoM."""
+        """(3, 38) Jacobian of v_WCoM.
+
+        The rows of the mass matrix dual to the base's translational velocity
+        v_WB are the total linear momentum m v_WCoM, so J_CoM = M[v_WB, :] / m:
+        the same matrix as CalcJacobianCenterOfMassTranslationalVelocity (to
+        rounding; tests/test_tasks.py checks it) in half the time."""
         J = self._cache.get("Jcom")
         if J is None:
-            J = self._columns(self.plant.CalcJacobianCenterOfMassTranslationalVelocity(
-                self.context, self._instances, JacobianWrtVariable.kV,
-                self.world_frame, self.world_frame))
+            M = self.plant.CalcMassMatrix(self.context)
+            rows = self.v_columns[3:6]
+            J = (M[rows] if self._all_columns else M[np.ix_(rows, self.v_columns)]) / self._mass
             self._cache["Jcom"] = J
         return J
+
+    def com_jacobian_drake(self) -> np.ndarray:
+        """(3, 38) CalcJacobianCenterOfMassTranslationalVelocity, for checks."""
+        return self._columns(self.plant.CalcJacobianCenterOfMassTranslationalVelocity(
+            self.context, self._instances, JacobianWrtVariable.kV,
+            self.world_frame, self.world_frame))
 
     def integrate(self, q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
         """q (+) v dt: the base orientation by the exponential map of w_WB dt

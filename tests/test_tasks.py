@@ -79,6 +79,13 @@ def test_jacobians_match_finite_differences(kin):
                                            err_msg=task.name)
 
 
+def test_com_jacobian_from_the_mass_matrix_is_drakes(kin):
+    rng = np.random.default_rng(13)
+    for _ in range(5):
+        kin.set_positions(random_configuration(kin, rng))
+        np.testing.assert_allclose(kin.com_jacobian(), kin.com_jacobian_drake(), atol=1e-12)
+
+
 def test_position_errors_are_exact_differences_with_any_reference(kin):
     """CoM, base height and posture errors are reference minus value, away from zero too."""
     rng = np.random.default_rng(3)
