@@ -95,6 +95,7 @@ class JointConfig:
     reflected_inertia: float = 0.0  # kg m^2
     urdf_sign: float = 1.0
     plant_limits_deg: list[float] = field(default_factory=list)  # override URDF
+    damping: float = -1.0  # joint viscous damping [N m s/rad]; < 0: keep the URDF's
 
 
 @dataclass
@@ -234,6 +235,8 @@ def AddIcub(plant: MultibodyPlant, scene_graph: Optional[SceneGraph] = None,
         if jc.plant_limits_deg:
             lo, hi = np.radians(jc.plant_limits_deg)
             joint.set_position_limits([lo], [hi])
+        if jc.damping >= 0:
+            joint.set_default_damping(jc.damping)
         # the URDF's 100 rad/s is a placeholder; the plant keeps a physical cap
         vmax = 4.0 * np.radians(jc.velocity_limit_deg_s)
         joint.set_velocity_limits([-vmax], [vmax])

@@ -16,6 +16,10 @@
 #     actuator (PdControllerGains, implicit in SAP).
 #   reflected_inertia [kg m^2]: rotor inertia times gear ratio squared
 #     (iCub's brushless/brushed motors with 100:1 to 160:1 harmonic drives).
+#   damping [N m s/rad] (optional): joint viscous damping replacing the URDF's
+#     placeholder `damping="1"` on every joint. For the wrists that value is
+#     absurd: with 0.45-0.65 N m of effort it caps them near 26 deg/s, so
+#     they get 0.02.
 robot: iCubNancy01
 joints:
   torso_pitch: {limits_deg: [-20, 70], velocity_limit_deg_s: 60, kp: 800, kd: 10, reflected_inertia: 0.05}
@@ -28,9 +32,9 @@ joints:
   shoulder_roll: {limits_deg: [0, 160], velocity_limit_deg_s: 100, kp: 400, kd: 5, reflected_inertia: 0.03}
   shoulder_yaw: {limits_deg: [-37, 80], velocity_limit_deg_s: 100, kp: 200, kd: 3, reflected_inertia: 0.02}
   elbow: {limits_deg: [15, 106], velocity_limit_deg_s: 100, kp: 200, kd: 3, reflected_inertia: 0.02}
-  wrist_prosup: {limits_deg: [-60, 60], velocity_limit_deg_s: 120, kp: 10, kd: 0.1, reflected_inertia: 0.002}
-  wrist_pitch: {limits_deg: [-80, 25], velocity_limit_deg_s: 120, kp: 10, kd: 0.1, reflected_inertia: 0.002}
-  wrist_yaw: {limits_deg: [-20, 25], velocity_limit_deg_s: 120, kp: 10, kd: 0.1, reflected_inertia: 0.002}
+  wrist_prosup: {damping: 0.02, limits_deg: [-60, 60], velocity_limit_deg_s: 120, kp: 10, kd: 0.1, reflected_inertia: 0.002}
+  wrist_pitch: {damping: 0.02, limits_deg: [-80, 25], velocity_limit_deg_s: 120, kp: 10, kd: 0.1, reflected_inertia: 0.002}
+  wrist_yaw: {damping: 0.02, limits_deg: [-20, 25], velocity_limit_deg_s: 120, kp: 10, kd: 0.1, reflected_inertia: 0.002}
   hip_pitch: {limits_deg: [-35, 85], velocity_limit_deg_s: 100, kp: 1500, kd: 15, reflected_inertia: 0.08}
   hip_roll: {limits_deg: [-15, 90], velocity_limit_deg_s: 100, kp: 1500, kd: 15, reflected_inertia: 0.08,
              plant_limits_deg: [-17, 119]}

@@ -152,3 +152,11 @@ def test_stored_start_posture_is_what_the_ik_computes():
     fresh = compute_start_posture()
     assert np.degrees(fresh.joint_vector()) == pytest.approx(np.degrees(stored.joint_vector()), abs=0.05)
     assert fresh.p_WB == pytest.approx(stored.p_WB, abs=1e-4)
+
+
+def test_configured_joint_damping_replaces_the_urdf_placeholder(station):
+    plant, icub = station.plant, station.icub
+    for name in icub.joint_names:
+        jc = icub.config.joints[config_key(name)]
+        d = plant.GetJointByName(name).default_damping()
+        assert d == (jc.damping if jc.damping >= 0 else 1.0)  # the URDF says 1 everywhere

@@ -179,7 +179,8 @@ def test_leg_ik_reaches_and_bends_forward():
 def test_motion_is_consistent(motions, name):
     m = motions[name]
     assert m.source == f"synthetic:{name}" and m.rate_hz == 240.0
-    assert 4.0 <= m.duration <= 13.0
+    # "a few seconds" each; arms is slowed to robot joint speeds (~38 s)
+    assert 4.0 <= m.duration <= (40.0 if name == "arms" else 13.0)
     assert np.allclose(np.diff(m.t), 1 / 240.0)
     assert np.allclose(SKEL.com(m.p_WS, m.quat_WS), m.p_WCoM, atol=1e-12)
     assert np.allclose(joint_angles_from_orientations(m.quat_WS), m.joint_angles,

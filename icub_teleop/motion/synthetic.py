@@ -644,25 +644,37 @@ def _plan_grasp() -> _Plan:
 
 def _plan_arms() -> _Plan:
     """Both arms through their ranges (abduction kept below the 90 deg
-    singularity of the ZXY angles, where MVN's own angles flip)."""
-    p = _Plan(duration=12.6, description="both arms through their ranges of motion")
+    singularity of the ZXY angles, where MVN's own angles flip), slowly
+    enough for a robot to follow: every key-frame interval is stretched by
+    _ARMS_TIME_SCALE so that the retargeted joint speeds stay under iCub's
+    ~100 deg/s (peak human speeds ~130 deg/s before the robot's ranges clip
+    them)."""
+    k = _ARMS_TIME_SCALE
+
+    def keys(pairs):
+        return [(k * t, v) for t, v in pairs]
+
+    p = _Plan(duration=k * 12.6, description="both arms through their ranges of motion")
     sh = [(0.0, (0, 0, 0)), (0.5, (0, 0, 0)),
           (1.8, (0, 0, 170)), (3.0, (0, 0, 0)),      # flexion
           (3.9, (0, 0, -50)), (4.8, (0, 0, 0)),      # extension
           (6.0, (85, 0, 0)),                          # abduction
           (6.9, (85, 70, 0)), (8.0, (85, -85, 0)),    # internal / external rotation
           (9.0, (0, 0, 0)), (12.1, (0, 0, 0))]
-    _both(p.joints, "Shoulder", sh)
-    _both(p.joints, "C7Shoulder", [(0.0, (0, 0, 0)), (0.5, (0, 0, 0)), (1.8, (18, 0, 0)),
-                                   (3.0, (0, 0, 0)), (4.8, (0, 0, 0)), (6.0, (15, 0, 0)),
-                                   (8.0, (15, 0, 0)), (9.0, (0, 0, 0))])
-    _both(p.joints, "Elbow", [(0.0, (0, 0, 0)), (6.0, (0, 0, 0)), (6.5, (0, 0, 90)),
-                              (8.0, (0, 0, 90)), (9.0, (0, 0, 0)), (10.0, (0, 0, 145)),
-                              (11.4, (0, 0, 145)), (12.1, (0, 0, 0))])
-    _both(p.joints, "Wrist", [(0.0, (0, 0, 0)), (9.0, (0, 0, 0)), (9.5, (0, 70, 60)),
-                              (10.3, (0, -70, -60)), (10.9, (25, 0, 0)),
-                              (11.5, (-30, 0, 0)), (12.1, (0, 0, 0))])
+    _both(p.joints, "Shoulder", keys(sh))
+    _both(p.joints, "C7Shoulder", keys([(0.0, (0, 0, 0)), (0.5, (0, 0, 0)), (1.8, (18, 0, 0)),
+                                        (3.0, (0, 0, 0)), (4.8, (0, 0, 0)), (6.0, (15, 0, 0)),
+                                        (8.0, (15, 0, 0)), (9.0, (0, 0, 0))]))
+    _both(p.joints, "Elbow", keys([(0.0, (0, 0, 0)), (6.0, (0, 0, 0)), (6.5, (0, 0, 90)),
+                                   (8.0, (0, 0, 90)), (9.0, (0, 0, 0)), (10.0, (0, 0, 145)),
+                                   (11.4, (0, 0, 145)), (12.1, (0, 0, 0))]))
+    _both(p.joints, "Wrist", keys([(0.0, (0, 0, 0)), (9.0, (0, 0, 0)), (9.5, (0, 70, 60)),
+                                   (10.3, (0, -70, -60)), (10.9, (25, 0, 0)),
+                                   (11.5, (-30, 0, 0)), (12.1, (0, 0, 0))]))
     return p
+
+
+_ARMS_TIME_SCALE = 3.0
 
 
 def _plan_one_foot() -> _Plan:
