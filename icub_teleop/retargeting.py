@@ -270,6 +270,8 @@ class RetargetingConfig:
 
     human_start: str = "calibration"
     period_s: float = 0.004
+    rate_max_gap_s: float = 0.05  # q_desired_rate only across frames this close [s]
+    rate_hold_s: float = 0.03  # no new frame for this long: q_desired_rate = 0 [s]
     joint_map: str = ""
     groups: list[str] = field(default_factory=lambda: list(GROUPS))
     max_position_m: float = 1000.0
@@ -677,6 +679,7 @@ class RetargetingOutput:
     o: float = 0.5
     o_orthogonal: float = 0.5
     base_rpy_delta: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    q_desired_rate: np.ndarray = field(default_factory=lambda: np.zeros(32))  # [rad/s]
 
 
 @dataclass(frozen=True)
@@ -843,10 +846,17 @@ class Retargeter:
         lift = lift - lift.min()
         contact = update_contact(state.contact, cfg.contact, float(frame.t), feet, lift,
                                  frame.foot_contacts)
+        # q_desired_rate: the finite difference over the frames' own time
+        # stamps (zero on the first frame, after a gap, or a clamped joint)
+        rate = np.zeros_like(q_c)
+        prev_t = None if state.last_key is None else float(state.last_key[0])
+        dt = None if prev_t is None else float(frame.t) - prev_t
+        if state.frames_mapped > 0 and dt is not None and 0.0 < dt <= cfg.rate_max_gap_s:
+            rate = (q_c - state.output.q_desired) / dt
         out = RetargetingOutput(
             q_desired=q_c, p_WCoM_desired=np.asarray(p_com, dtype=float), base_ref=base_ref,
             contact_mode=int(contact.mode), human_q=ja.reshape(-1).copy(), o=float(o_c),
-            o_orthogonal=float(o2), base_rpy_delta=rpy)
+            o_orthogonal=float(o2), base_rpy_delta=rpy, q_desired_rate=rate)
         return out, clamped, contact
 
 

@@ -21,6 +21,9 @@ Output ports (all read the latched state; nothing is recomputed per Eval)
 - `human_q` (66) [rad]: the last accepted frame's MVN joint angles
   (22 joints x (x, y, z)), for logs.
 - `status` (3): [frames mapped, frames rejected, human start set (1/0)].
+- `q_desired_rate` (32) [rad/s]: finite difference of q_desired over the
+  frames' time stamps (the controller's posture feed-forward); zero when no
+  new frame came for `config.rate_hold_s`.
 
 The state (the Retargeter's RetargetingState, abstract) is updated by a
 periodic unrestricted update every `config.period_s` (default 4 ms) and at
@@ -89,6 +92,12 @@ class RetargetingMapper(LeafSystem):
                                          0.0 if s.start is None else 1.0])):
             self.DeclareVectorOutputPort(name, size, self._reader(calc),
                                          prerequisites_of_calc=ticket)
+        # sim time of the last new frame: q_desired_rate goes to zero when
+        # frames stop coming (a stale stream must not keep a feed-forward)
+        self._t_new = self.DeclareAbstractState(AbstractValue.Make(-np.inf))
+        self.DeclareVectorOutputPort(
+            "q_desired_rate", n, self._calc_rate,
+            prerequisites_of_calc={self.all_state_ticket(), self.time_ticket()})
         self.DeclareInitializationUnrestrictedUpdateEvent(self._update)
         self.DeclarePeriodicUnrestrictedUpdateEvent(self.config.period_s, 0.0, self._update)
         self.DeclareForcedUnrestrictedUpdateEvent(self._update)
@@ -112,12 +121,21 @@ class RetargetingMapper(LeafSystem):
             out.SetFromVector(np.asarray(calc(self.state(context)), dtype=float))
         return output
 
+    def _calc_rate(self, context: Context, out: BasicVector) -> None:
+        t_new = context.get_abstract_state(self._t_new).get_value()
+        if context.get_time() - t_new > self.config.rate_hold_s:
+            out.SetFromVector(np.zeros(out.size()))
+        else:
+            out.SetFromVector(self.state(context).output.q_desired_rate)
+
     def _update(self, context: Context, state: State) -> None:
         current = self.state(context)
         frame = self._frame_port.Eval(context) if self._frame_port.HasValue(context) else None
         new = self.retargeter.step(current, frame)
         if new is not current:
             state.get_mutable_abstract_state(self._state_index).set_value(new)
+            if new.frames_mapped != current.frames_mapped:
+                state.get_mutable_abstract_state(self._t_new).set_value(context.get_time())
 
 
 __all__ = ["RetargetingMapper", "STATUS_FRAMES_MAPPED", "STATUS_FRAMES_REJECTED",

@@ -173,6 +173,7 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
     if not scenario.kinematic:
         builder.Connect(monitor.GetOutputPort("feet_polygon"), zmp.GetInputPort("support_polygon"))
     builder.Connect(mapper.GetOutputPort("q_desired"), controller.GetInputPort("q_desired"))
+    builder.Connect(mapper.GetOutputPort("q_desired_rate"), controller.GetInputPort("q_desired_rate"))
     builder.Connect(mapper.GetOutputPort("base_ref"), controller.GetInputPort("base_ref"))
     builder.Connect(zmp.GetOutputPort("p_WCoM_corrected"), controller.GetInputPort("p_WCoM_ref"))
     builder.Connect(zmp.GetOutputPort("v_WCoM_corrected"), controller.GetInputPort("v_WCoM_ref"))
