@@ -103,23 +103,26 @@ def convex_hull(points_xy: np.ndarray, tol: float = _GEOM_TOL_M) -> SupportPolyg
         raise ValueError("support points contain NaN or inf")
     if P.shape[0] < 3:
         raise DegeneratePolygonError(f"{P.shape[0]} point(s) span no area; need >= 3 non-collinear")
+    # Merge points closer than tol (greedy, in input order; N is small).
+    D2 = np.sum((P[:, None, :] - P[None, :, :]) ** 2, axis=2)
+    keep = np.ones(P.shape[0], dtype=bool)
+    for i in range(P.shape[0]):
+        if keep[i]:
+            dup = D2[i] <= tol * tol
+            dup[: i + 1] = False
+            keep[dup] = False
+    P = P[keep]
     P = P[np.lexsort((P[:, 1], P[:, 0]))]
 
-    def turn(o: np.ndarray, a: np.ndarray, c: np.ndarray) -> float:
-        # Signed distance of c from the line o->a (positive: left turn);
-        # 0 when o and a coincide (then c is kept only if it moves on).
-        d = a - o
-        n = np.hypot(d[0], d[1])
-        if n <= tol:
-            return 0.0
-        return float(d[0] * (c[1] - o[1]) - d[1] * (c[0] - o[0])) / n
+    def cross(o: np.ndarray, a: np.ndarray, c: np.ndarray) -> float:
+        return float((a[0] - o[0]) * (c[1] - o[1]) - (a[1] - o[1]) * (c[0] - o[0]))
 
     def chain(points: np.ndarray) -> list[np.ndarray]:
+        # Exact predicate here (a tolerance would break the sort order's
+        # assumptions); near-collinear vertices are removed afterwards.
         out: list[np.ndarray] = []
         for p in points:
-            if out and np.hypot(*(p - out[-1])) <= tol:
-                continue
-            while len(out) >= 2 and turn(out[-2], out[-1], p) <= tol:
+            while len(out) >= 2 and cross(out[-2], out[-1], p) <= 0.0:
                 out.pop()
             out.append(p)
         return out
@@ -127,16 +130,25 @@ def convex_hull(points_xy: np.ndarray, tol: float = _GEOM_TOL_M) -> SupportPolyg
     lower = chain(P)
     upper = chain(P[::-1])
     hull = lower[:-1] + upper[:-1]
-    # Remove a closing duplicate (first and last within tol).
-    if len(hull) >= 2 and np.hypot(*(hull[0] - hull[-1])) <= tol:
-        hull = hull[:-1]
+    # Drop vertices within tol of the line through their neighbours.
+    changed = True
+    while changed and len(hull) >= 3:
+        changed = False
+        for i in range(len(hull)):
+            o, a, c = hull[i - 1], hull[i], hull[(i + 1) % len(hull)]
+            if abs(cross(o, a, c)) <= tol * float(np.hypot(*(c - o))):
+                del hull[i]
+                changed = True
+                break
     if len(hull) < 3:
         raise DegeneratePolygonError(
             f"support points are collinear or coincident (hull has {len(hull)} vertex/vertices)")
     V = np.array(hull)
     a = _shoelace_area(V)
-    if a <= tol * tol:
-        raise DegeneratePolygonError(f"support polygon has zero area ({a:.3g} m^2)")
+    diameter = float(np.max(np.linalg.norm(V[:, None, :] - V[None, :, :], axis=2)))
+    if a <= 0.5 * tol * diameter:  # thinner than tol everywhere: a sliver
+        raise DegeneratePolygonError(
+            f"support polygon has zero area ({a:.3g} m^2, thinner than {tol} m)")
     A, b = _halfspaces_of_ccw(V)
     return SupportPolygon(vertices=V, A=A, b=b)
 

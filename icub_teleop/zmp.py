@@ -13,8 +13,8 @@ solved for on tick n.
 The QP of one tick (decision variable the ZMP p ∈ R², xy, world):
 
     min_p  (v_des − v⁺(p))ᵀ R (v_des − v⁺(p)) + (p − p_reg)ᵀ W (p − p_reg)
-    s.t.   A p ≤ b                    support polygon shrunk by margin_m
-           A ξ⁺(p) ≤ b̃               (optional) capture constraint, below
+    s.t.   A p ≤ b                    ZMP polygon: support shrunk by margin_m
+           A' ξ⁺(p) ≤ b̃'             (optional) capture constraint, below
 
 Formulation choices (see ZmpCorrectorConfig for the switches):
 
@@ -30,17 +30,23 @@ Formulation choices (see ZmpCorrectorConfig for the switches):
   the original behaviour.
 * Capture constraint (default on). Eq. (13) alone is greedy: a CoM moving
   towards an edge is not braked in time, crosses it with the ZMP saturated,
-  and then the LIPM diverges (the reference runs away although every ZMP was
-  inside). We also keep the discrete divergent component of motion (DCM,
-  capture point) ξ = c + β v inside the shrunk polygon: for the scheme above
-  ξ⁺ = λ ξ − (λ − 1) p with β, λ from :func:`dcm_coefficients` (β → 1/ω,
-  λ → 1 + Tω as T → 0), so p = ξ keeps ξ still: once ξ is inside, both
-  constraints stay feasible forever (for a fixed h). A balanced motion that
-  ends at rest never has its DCM outside (ξ_n is a convex combination of
-  ξ_{n+1} and p_{n+1}), so the constraint only changes motions that are about
-  to become unbalanced. If ξ is already outside (polygon changed, h changed,
-  measured state) the bound is relaxed row-wise to what the ZMP at the
-  projection of ξ achieves, so the QP is always feasible.
+  and then the LIPM diverges (the reference runs away to kilometres although
+  every ZMP was inside; tests/test_zmp.py shows it on fall_back). We also
+  keep the discrete divergent component of motion (DCM, capture point)
+  ξ = c + β v inside the capture polygon P' (the ZMP polygon shrunk by a
+  further capture_margin_m): for the scheme above ξ⁺ = λ ξ − (λ − 1) p with
+  β, λ from :func:`dcm_coefficients` (β → sqrt(h/g), λ → 1 + Tω as T → 0),
+  so p = ξ keeps ξ still: once ξ ∈ P' both constraints stay feasible (for a
+  fixed h). The extra margin matters: a CoM brought to rest with ξ on the
+  edge of the ZMP polygon itself could never move back (that needs the ZMP
+  beyond it). A desired motion passes unchanged when its ZMP stays in the ZMP
+  polygon and its capture point in P' (for a motion that ends at rest, ξ_n is
+  a convex combination of ξ_{n+1} and p_{n+1}, so ZMPs in P' imply it). If ξ
+  is already outside P' (h changed, polygon changed, measured state) the
+  bound is relaxed row-wise to what the ZMP at the projection q of ξ onto
+  the ZMP polygon achieves: the QP stays feasible (p = q), ξ gets no further
+  out while it is inside the ZMP polygon (q = ξ), and diverges the least the
+  LIPM allows when it is not (a support polygon that shrank under it).
 * Desired velocity. ṗ_des is the finite difference of the desired CoM over
   the tick, plus an optional position feedback ``position_gain_per_s`` ×
   (previous desired − reference CoM): zero while the output tracks the input
@@ -53,12 +59,16 @@ Formulation choices (see ZmpCorrectorConfig for the switches):
   minimiser, Hessian O(1)). After the numerical solve, the active set the
   solver found is polished by solving its KKT system exactly (2 variables,
   ≤ 2 active rows, checked for feasibility and multiplier signs), so the
-  solution is exact to rounding: the balanced case passes through within
-  1e-15 and a saturated ZMP lies on the boundary. Solver default measured in
-  benchmarks/bench_zmp.py.
+  solution is exact to rounding: the balanced case passes through to
+  ~1e-18 m and a saturated ZMP lies on the boundary. Should the solver's point
+  be too loose to tell the active set, the same problem is solved exactly by
+  enumerating the active sets (:func:`solve_qp2_exact`); a solver failure
+  (status not success) is a failed solve. The default solver, Clarabel
+  (interior point), was chosen by measurement (benchmarks/bench_zmp.py):
+  OSQP is ~20 µs faster per tick but hits its iteration limit when the
+  capture constraint leaves a sliver of feasible ZMPs (seen with a varying
+  CoM height), which would make the corrector hold; Clarabel never failed.
 """
-
-from __future__ import annotations
 
 import enum
 import itertools
@@ -139,8 +149,11 @@ class ZmpCorrectorConfig:
       original's 1:2 ratio, small against k² R ≈ 6e-3 (T = 4 ms, h = 0.5 m).
     regularisation_target: "desired_zmp" | "polygon_centre".
     reference_source: "reference" | "measured" (see zmp_corrector.py).
-    margin_m: safety margin the support polygon is shrunk by [m].
-    capture_constraint: also keep the discrete capture point inside.
+    margin_m: safety margin the support polygon is shrunk by [m] (the ZMP
+      polygon).
+    capture_constraint: also keep the discrete capture point inside the ZMP
+      polygon shrunk by a further capture_margin_m [m] (> 0 so that a CoM
+      brought to rest by the constraint can start back inwards).
     position_gain_per_s: feedback of (desired − reference) CoM into ṗ_des
       [1/s]; 0 gives the paper's pure velocity tracking.
     period_s: controller period T [s]; gravity_mps2: g [m/s²].
@@ -156,11 +169,12 @@ class ZmpCorrectorConfig:
     regularisation_target: str = RegularisationTarget.DESIRED_ZMP.value
     reference_source: str = ReferenceSource.REFERENCE.value
     capture_constraint: bool = True
+    capture_margin_m: float = 0.005
     position_gain_per_s: float = 2.0
     period_s: float = 0.004
     gravity_mps2: float = 9.81
     min_com_height_m: float = 0.1
-    solver: str = "osqp"
+    solver: str = "clarabel"
     solver_options: dict[str, Union[int, float, str]] = field(default_factory=dict)
     max_polygon_edges: int = 16
 
@@ -190,8 +204,10 @@ class ZmpCorrectorConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise bad(name, f"must be finite and > 0, got {v}")
-        if not (math.isfinite(self.margin_m) and self.margin_m >= 0):
-            raise bad("margin_m", f"must be finite and >= 0, got {self.margin_m}")
+        for name in ("margin_m", "capture_margin_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise bad(name, f"must be finite and >= 0, got {v}")
         if not (math.isfinite(self.position_gain_per_s) and self.position_gain_per_s >= 0):
             raise bad("position_gain_per_s", f"must be finite and >= 0, got {self.position_gain_per_s}")
         if self.solver not in SOLVERS:
@@ -276,34 +292,42 @@ def solve_qp2_exact(Q: np.ndarray, q: np.ndarray, G: np.ndarray, h: np.ndarray,
                     feas_tol: float = 1e-12) -> tuple[np.ndarray, tuple[int, ...]]:
     """Oracle: exact min ½xᵀQx + qᵀx s.t. G x ≤ h for x ∈ R², Q ≻ 0.
 
-    Enumerates every active set of size 0, 1, 2 and returns the feasible
-    candidate of least cost (the optimum is one of them) and its active rows.
-    Raises ValueError if no candidate is feasible (empty feasible set).
+    Enumerates every active set of size 0, 1, 2 (vectorised) and returns the
+    feasible candidate of least cost (the optimum is one of them) and its
+    active rows. Raises ValueError if no candidate is feasible.
     """
     Q = np.asarray(Q, float)
     q = np.asarray(q, float)
     G = np.asarray(G, float)
     h = np.asarray(h, float)
-    scale = 1.0 + np.max(np.abs(h))
-
-    def cost(x: np.ndarray) -> float:
-        return 0.5 * x @ Q @ x + q @ x
-
-    cands: list[tuple[np.ndarray, tuple[int, ...]]] = [(np.linalg.solve(Q, -q), ())]
-    for i in range(G.shape[0]):
-        if np.linalg.norm(G[i]) > 0:
-            cands.append((_kkt_single(Q, q, G[i], h[i])[0], (i,)))
-    for i, j in itertools.combinations(range(G.shape[0]), 2):
-        r = _kkt_pair(Q, q, G[[i, j]], h[[i, j]])
-        if r is not None:
-            cands.append((r[0], (i, j)))
-    best: tuple[np.ndarray, tuple[int, ...]] | None = None
-    for x, S in cands:
-        if np.all(G @ x <= h + feas_tol * scale) and (best is None or cost(x) < cost(best[0])):
-            best = (x, S)
-    if best is None:
+    keep = np.linalg.norm(G, axis=1) > 0
+    idx = np.flatnonzero(keep)
+    G, h = G[keep], h[keep]
+    m = G.shape[0]
+    Qi = np.linalg.inv(Q)
+    x_unc = -Qi @ q
+    # Singles: x = x_unc − Q⁻¹g (g·x_unc − h)/(gᵀQ⁻¹g).
+    QiG = G @ Qi.T  # rows Q⁻¹ g_i
+    mu = (G @ x_unc - h) / np.einsum("ij,ij->i", G, QiG)
+    X1 = x_unc[None, :] - mu[:, None] * QiG
+    # Pairs: the vertex of rows i, j (Cramer), skipping parallel rows.
+    i, j = np.triu_indices(m, k=1)
+    det = G[i, 0] * G[j, 1] - G[i, 1] * G[j, 0]
+    ok = np.abs(det) > 1e-12
+    i, j, det = i[ok], j[ok], det[ok]
+    X2 = np.column_stack([(h[i] * G[j, 1] - G[i, 1] * h[j]) / det,
+                          (G[i, 0] * h[j] - h[i] * G[j, 0]) / det])
+    X = np.vstack([x_unc[None, :], X1, X2])
+    sets: list[tuple[int, ...]] = [()] + [(int(idx[k]),) for k in range(m)] + \
+        [(int(idx[a]), int(idx[b])) for a, b in zip(i, j)]
+    scale = 1.0 + (np.max(np.abs(h)) if m else 0.0)
+    feas = np.all(X @ G.T <= h[None, :] + feas_tol * scale, axis=1)
+    if not np.any(feas):
         raise ValueError("QP infeasible: no point satisfies G x <= h")
-    return best
+    cost = 0.5 * np.einsum("ij,jk,ik->i", X, Q, X) + X @ q
+    cost[~feas] = np.inf
+    k = int(np.argmin(cost))
+    return X[k].copy(), sets[k]
 
 
 def _polish(Q: np.ndarray, q: np.ndarray, G: np.ndarray, h: np.ndarray, x0: np.ndarray,
@@ -344,7 +368,7 @@ class ZmpQpSolution:
     zmp_active: bool
     capture_active: bool
     status: str
-    polished: bool
+    polished: bool  # False: the solver's point was too loose, enumerated
 
     @property
     def constraint_active(self) -> bool:
@@ -359,7 +383,7 @@ class ZmpQp:
     unused rows 0 p ≤ 1), updated with UpdateCoefficients every solve.
     """
 
-    def __init__(self, solver: str = "osqp", max_edges: int = 16,
+    def __init__(self, solver: str = "clarabel", max_edges: int = 16,
                  solver_options: dict[str, Union[int, float, str]] | None = None) -> None:
         if solver not in SOLVERS:
             raise ValueError(f"unknown ZMP QP solver {solver!r}; choose from {sorted(SOLVERS)}")
@@ -381,6 +405,7 @@ class ZmpQp:
         sid = self.solver.solver_id()
         if solver == "osqp":
             self.options.SetOption(sid, "verbose", 0)
+            self.options.SetOption(sid, "polishing", 0)  # we polish exactly; its message ignores verbose
         for key, value in (solver_options or {}).items():
             self.options.SetOption(sid, key, value)
         self.num_solves = 0
@@ -415,18 +440,24 @@ class ZmpQp:
             return ZmpQpSolution(False, nan2, False, False, status + "(non-finite)", False)
         rows = np.r_[np.arange(K), M + np.arange(Kc)]
         Gr, hr = G[rows], h[rows]
-        pol = _polish(Q, q, Gr, hr, x0, act_tol=1e-4, feas_tol=1e-12, mu_tol=1e-9)
+        # The (up to 6) rows within 1 mm of binding, or 10× the solver's worst
+        # violation (first-order solvers are loose), are the active-set
+        # candidates; the KKT check decides, so a loose tolerance is safe.
+        viol = float(np.max(Gr @ x0 - hr, initial=0.0))
+        pol = _polish(Q, q, Gr, hr, x0, act_tol=1e-3 + 10.0 * viol, feas_tol=1e-12, mu_tol=1e-9)
         if pol is not None:
             x, S = pol
             return ZmpQpSolution(True, x, any(i < K for i in S), any(i >= K for i in S),
                                  status, True)
-        # The solver's own point, if feasible to 1e-7 m.
-        slack = hr - Gr @ x0
-        if np.all(slack >= -1e-7):
-            act = slack <= 1e-6
-            return ZmpQpSolution(True, x0, bool(np.any(act[:K])), bool(np.any(act[K:])),
-                                 status, False)
-        return ZmpQpSolution(False, nan2, False, False, status + "(infeasible point)", False)
+        # The solver's point was too loose to tell the active set (seen with
+        # OSQP on badly conditioned weights): never output it as is; take
+        # the exact solution of the same problem by enumeration instead.
+        try:
+            x, S = solve_qp2_exact(Q, q, Gr, hr)
+        except ValueError:
+            return ZmpQpSolution(False, nan2, False, False, status + "(infeasible)", False)
+        return ZmpQpSolution(True, x, any(i < K for i in S), any(i >= K for i in S),
+                             status + "(enumerated)", False)
 
 
 # --------------------------------------------------------------------------
@@ -499,6 +530,22 @@ class ZmpCorrection:
             s = shrink(polygon, self.config.margin_m)
             if len(self._shrunk) > 16:
                 self._shrunk.clear()
+            self._shrunk[key] = s
+        return s
+
+    def capture_polygon(self, zmp_polygon: SupportPolygon) -> SupportPolygon:
+        """The ZMP polygon shrunk by capture_margin_m (the ZMP polygon itself
+        when that leaves no area, e.g. a very small single support)."""
+        key = (zmp_polygon.vertices.tobytes(), -self.config.capture_margin_m)
+        s = self._shrunk.get(key)
+        if s is None:
+            try:
+                s = shrink(zmp_polygon, self.config.capture_margin_m)
+            except DegeneratePolygonError:
+                _log.warning("capture_margin_m %.4g m leaves no area of the ZMP polygon; "
+                             "using the ZMP polygon for the capture point",
+                             self.config.capture_margin_m)
+                s = zmp_polygon
             self._shrunk[key] = s
         return s
 
@@ -578,13 +625,16 @@ class ZmpCorrection:
         q = -2.0 * (self._R @ p_unc + Wk @ p_reg)
         A_cap = b_cap = None
         if cfg.capture_constraint:
+            Pc = self.capture_polygon(P)
             beta, lam = dcm_coefficients(T, k)
             xi = c + beta * v
+            # The ZMP at the projection of ξ onto the ZMP polygon keeps ξ
+            # where it is if it can (ξ ∈ P), else lets it diverge the least.
             xi_next_at = lam * xi - (lam - 1.0) * project(P, xi)
-            b_tilde = np.maximum(P.b, P.A @ xi_next_at)
-            # A (λ ξ − (λ−1) p) ≤ b̃  ⇔  −A p ≤ (b̃ − λ A ξ)/(λ − 1)
-            A_cap = -P.A
-            b_cap = (b_tilde - lam * (P.A @ xi)) / (lam - 1.0)
+            b_tilde = np.maximum(Pc.b, Pc.A @ xi_next_at)
+            # A' (λ ξ − (λ−1) p) ≤ b̃'  ⇔  −A' p ≤ (b̃' − λ A' ξ)/(λ − 1)
+            A_cap = -Pc.A
+            b_cap = (b_tilde - lam * (Pc.A @ xi)) / (lam - 1.0)
         try:
             sol = self.qp.solve(Q, q, P.A, P.b, A_cap, b_cap)
         except ValueError as e:  # too many edges, non-finite coefficients

@@ -1,0 +1,142 @@
+"""Shared pieces of the ZMP corrector tests: iCub-sized support polygons,
+CoM references, and LIPM quantities recomputed independently of zmp.py."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from icub_teleop.polygon import SupportPolygon, convex_hull, rect_corners, shrink
+from icub_teleop.zmp import CorrectorState, ZmpCorrection, ZmpCorrectorConfig
+
+T = 0.004  # controller period [s]
+G = 9.81
+H_COM = 0.48  # iCub CoM height [m]
+FOOT = (0.12, 0.05)  # iCub sole length x width [m]
+HALF_STANCE = 0.07  # feet centres at y = ±0.07 m
+
+
+def double_support(yaw_deg: float = 0.0) -> SupportPolygon:
+    """Both feet, toes turned out by yaw_deg (left +yaw, right −yaw)."""
+    yaw = np.deg2rad(yaw_deg)
+    return convex_hull(np.vstack([rect_corners([0.0, HALF_STANCE], FOOT, yaw),
+                                  rect_corners([0.0, -HALF_STANCE], FOOT, -yaw)]))
+
+
+def single_support(yaw_deg: float = 10.0) -> SupportPolygon:
+    """The left foot alone, turned by yaw_deg."""
+    return convex_hull(rect_corners([0.0, HALF_STANCE], FOOT, np.deg2rad(yaw_deg)))
+
+
+POLYGONS = {
+    "double_aligned": double_support(0.0),
+    "double_rotated_20deg": double_support(20.0),
+    "single_left": single_support(10.0),
+}
+
+
+def desired_zmp(D: np.ndarray, h: np.ndarray | float, T: float = T, g: float = G) -> np.ndarray:
+    """The LIPM ZMP the corrector sees on each tick n of the desired D (N, 2),
+    the reference at rest on D[0] before tick 0:
+    p_n = D[n−1] − (h_n/g)(D[n] − 2 D[n−1] + D[n−2])/T² (D[−1] = D[−2] = D[0])."""
+    X = np.vstack([D[:1], D[:1], D])
+    hh = np.broadcast_to(np.asarray(h, float), (D.shape[0],))[:, None]
+    return X[1:-1] - hh / g * (X[2:] - 2 * X[1:-1] + X[:-2]) / T**2
+
+
+def capture_point(D: np.ndarray, h: np.ndarray | float, T: float = T, g: float = G) -> np.ndarray:
+    """The discrete capture point c + β v the desired reaches at the end of
+    each tick n (c = D[n], v = (D[n] − D[n−1])/T), β the positive root of
+    k β² + k T β − T = 0 (k = T g / h_n)."""
+    X = np.vstack([D[:1], D])
+    c = X[1:]
+    v = (X[1:] - X[:-1]) / T
+    hh = np.broadcast_to(np.asarray(h, float), (D.shape[0],))
+    beta = np.array([max(np.roots([k, k * T, -T]).real) for k in T * g / hh])
+    return c + beta[:, None] * v
+
+
+def corrected_zmp(C: np.ndarray, c0: np.ndarray, h: np.ndarray | float,
+                  T: float = T, g: float = G) -> np.ndarray:
+    """LIPM ZMP of the corrected positions C (N, 2) by centred second
+    differences, the reference at rest on c0 before the first tick."""
+    X = np.vstack([c0, c0, C])
+    hh = np.broadcast_to(np.asarray(h, float), (C.shape[0],))[:, None]
+    return X[1:-1] - hh / g * (X[2:] - 2 * X[1:-1] + X[:-2]) / T**2
+
+
+def run(cfg: ZmpCorrectorConfig, D: np.ndarray, poly: SupportPolygon | None,
+        h: np.ndarray | float = H_COM, measured_v: np.ndarray | None = None
+        ) -> tuple[ZmpCorrection, list[CorrectorState]]:
+    """Tick a ZmpCorrection along D; returns it and the states after each tick."""
+    corr = ZmpCorrection(cfg)
+    hh = np.broadcast_to(np.asarray(h, float), (D.shape[0],))
+    s = corr.initial_state(D[0])
+    out = []
+    for n, d in enumerate(D):
+        m = np.r_[0.0, 0.0, hh[n], 0.0, 0.0, 0.0]
+        s = corr.tick(s, d, m, poly)
+        out.append(s)
+    return corr, out
+
+
+def stack(states: list[CorrectorState], name: str) -> np.ndarray:
+    return np.array([getattr(s, name) for s in states])
+
+
+def min_jerk_path(waypoints: np.ndarray, durations: np.ndarray, t0: float = 0.5,
+                  tail: float = 1.0) -> np.ndarray:
+    """(N, 2) samples every T of rest, min-jerk moves through waypoints
+    (starting from waypoints[0]), and rest."""
+    segs = [np.repeat(waypoints[:1], int(round(t0 / T)), axis=0)]
+    for a, b, dur in zip(waypoints[:-1], waypoints[1:], durations):
+        n = max(2, int(round(dur / T)))
+        s = np.linspace(0.0, 1.0, n + 1)[1:]
+        w = 10 * s**3 - 15 * s**4 + 6 * s**5
+        segs.append(a + w[:, None] * (b - a))
+    segs.append(np.repeat(waypoints[-1:], int(round(tail / T)), axis=0))
+    return np.vstack(segs)
+
+
+def hip_roll_reference(amplitude_m: float, duration_s: float = 6.0,
+                       period_s: float = 2.6) -> np.ndarray:
+    """Lateral sway ±amplitude about the stance centre, faded in over 1 s."""
+    t = np.arange(0.0, duration_s, T)
+    return np.c_[0.0 * t, amplitude_m * np.sin(2 * np.pi * t / period_s) * np.minimum(t, 1.0)]
+
+
+def fall_back_reference(behind_heels_m: float = 0.08, duration_s: float = 4.0) -> np.ndarray:
+    """The CoM drifts backwards past the heels (x = −0.06 m) and stays there."""
+    t = np.arange(0.0, duration_s, T)
+    r = np.clip((t - 0.5) / 1.2, 0.0, 1.0)
+    x_end = -(FOOT[0] / 2 + behind_heels_m)
+    return np.c_[x_end * (3 * r**2 - 2 * r**3), 0.0 * t]
+
+
+def synthetic_reference(name: str, lateral_gain: float = 1.0) -> np.ndarray | None:
+    """The synthetic operator's CoM (icub_teleop.motion.synthetic) mapped
+    onto the robot: ground offset from the mid-feet point, scaled by the
+    ratio of the half stances (robot 0.07 m / human), lateral offsets times
+    lateral_gain, resampled every T with a cubic spline. None if the module
+    is not available."""
+    try:
+        from icub_teleop.motion.model import SEGMENT_INDEX
+        from icub_teleop.motion.synthetic import make_motion
+    except ImportError:
+        return None
+    from scipy.interpolate import CubicSpline
+
+    m = make_motion(name)
+    lf = m.p_WS[0, SEGMENT_INDEX["LeftFoot"], :2]
+    rf = m.p_WS[0, SEGMENT_INDEX["RightFoot"], :2]
+    mid = 0.5 * (lf + rf)
+    scale = HALF_STANCE / (0.5 * np.linalg.norm(lf - rf))
+    off = (m.p_WCoM[:, :2] - mid) * scale
+    off[:, 1] *= lateral_gain
+    t = np.arange(m.t[0], m.t[-1], T)
+    return CubicSpline(m.t, off, axis=0)(t)
+
+
+def shrunk(poly: SupportPolygon, cfg: ZmpCorrectorConfig) -> tuple[SupportPolygon, SupportPolygon]:
+    """(ZMP polygon, capture polygon) of a config."""
+    P = shrink(poly, cfg.margin_m)
+    return P, shrink(P, cfg.capture_margin_m)
