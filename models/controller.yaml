@@ -10,7 +10,7 @@
 period_s: 0.004
 stack: "(lFoot + rFoot + head) / (com + base + torso + lArm + rArm)"
 damping: 1.0e-4            # weight of |v|^2 on every level
-joint_limit_gain: 0.5      # a tick may cover at most this fraction of the way to a limit
+joint_limit_gain: 0.05     # a tick may cover at most this fraction of the way to a limit (80 ms time constant: no jerk at a limit)
 integration: open_loop     # open_loop (own configuration) | measured (from plant_state)
 solver: active_set         # active_set | osqp | clarabel | eqp_osqp (benchmarks/bench_controller.py)
 velocity_feedforward: true # v_cmd = solved joint speeds, for the PD's damping term
