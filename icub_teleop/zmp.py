@@ -44,9 +44,13 @@ Formulation choices (see ZmpCorrectorConfig for the switches):
   a convex combination of ξ_{n+1} and p_{n+1}, so ZMPs in P' imply it). If ξ
   is already outside P' (h changed, polygon changed, measured state) the
   bound is relaxed row-wise to what the ZMP at the projection q of ξ onto
-  the ZMP polygon achieves: the QP stays feasible (p = q), ξ gets no further
-  out while it is inside the ZMP polygon (q = ξ), and diverges the least the
-  LIPM allows when it is not (a support polygon that shrank under it).
+  the ZMP polygon achieves: the QP stays feasible (p = q) and ξ gets no
+  further out while it is inside the ZMP polygon (q = ξ). Further out than
+  capture_reset_m (the support shrank under the CoM: a foot unloading for a
+  moment in the closed loop), a LIPM reference could only diverge for ever
+  (seen: the reference ran off sideways and pulled the robot over), so the
+  reference velocity is reset to put ξ back on P' (position continuous; the
+  tick's LIPM ZMP is then not the QP's) and the reset is counted.
 * Desired velocity. ṗ_des is the finite difference of the desired CoM over
   the tick, plus an optional position feedback ``position_gain_per_s`` ×
   (previous desired − reference CoM): zero while the output tracks the input
@@ -95,6 +99,7 @@ from icub_teleop.polygon import (
     centroid,
     project,
     shrink,
+    signed_distance,
 )
 
 _log = logging.getLogger(__name__)
@@ -150,10 +155,14 @@ class ZmpCorrectorConfig:
     regularisation_target: "desired_zmp" | "polygon_centre".
     reference_source: "reference" | "measured" (see zmp_corrector.py).
     margin_m: safety margin the support polygon is shrunk by [m] (the ZMP
-      polygon).
+      polygon). 2 cm: in the closed-loop hip_roll run (iCub, SAP contact)
+      1 cm let the real CoP reach the sole edge and the robot roll over.
     capture_constraint: also keep the discrete capture point inside the ZMP
       polygon shrunk by a further capture_margin_m [m] (> 0 so that a CoM
       brought to rest by the constraint can start back inwards).
+    capture_reset_m: a capture point further than this [m] outside the
+      capture polygon at the start of a tick gets its velocity reset onto it
+      (counted) instead of the reference diverging.
     position_gain_per_s: feedback of (desired − reference) CoM into ṗ_des
       [1/s]; 0 gives the paper's pure velocity tracking.
     period_s: controller period T [s]; gravity_mps2: g [m/s²].
@@ -163,13 +172,14 @@ class ZmpCorrectorConfig:
     """
 
     enabled: bool = True
-    margin_m: float = 0.01
+    margin_m: float = 0.02
     R_weights: list[float] = field(default_factory=lambda: [1.0, 1.0])
     regularisation_weights: list[float] = field(default_factory=lambda: [1e-4, 2e-4])
     regularisation_target: str = RegularisationTarget.DESIRED_ZMP.value
     reference_source: str = ReferenceSource.REFERENCE.value
     capture_constraint: bool = True
     capture_margin_m: float = 0.005
+    capture_reset_m: float = 0.002
     position_gain_per_s: float = 2.0
     period_s: float = 0.004
     gravity_mps2: float = 9.81
@@ -204,7 +214,7 @@ class ZmpCorrectorConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise bad(name, f"must be finite and > 0, got {v}")
-        for name in ("margin_m", "capture_margin_m"):
+        for name in ("margin_m", "capture_margin_m", "capture_reset_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise bad(name, f"must be finite and >= 0, got {v}")
@@ -480,15 +490,16 @@ class CorrectorState:
     zmp_constraint_active: bool = False
     capture_constraint_active: bool = False
     tick_count: int = 0
+    capture_reset_count: int = 0
 
-    SIZE = 16
+    SIZE = 17
 
     def to_vector(self) -> np.ndarray:
         return np.r_[self.p_WCoM, self.v_WCoM, self.p_WCoM_desired_prev, self.p_WZmp,
                      float(self.initialized), float(self.constraint_active),
                      float(self.solve_ok), float(self.fallback_count), self.solve_time_ms,
                      float(self.zmp_constraint_active), float(self.capture_constraint_active),
-                     float(self.tick_count)]
+                     float(self.tick_count), float(self.capture_reset_count)]
 
     @classmethod
     def from_vector(cls, x: np.ndarray) -> "CorrectorState":
@@ -498,7 +509,7 @@ class CorrectorState:
                    initialized=bool(x[8]), constraint_active=bool(x[9]), solve_ok=bool(x[10]),
                    fallback_count=int(x[11]), solve_time_ms=float(x[12]),
                    zmp_constraint_active=bool(x[13]), capture_constraint_active=bool(x[14]),
-                   tick_count=int(x[15]))
+                   tick_count=int(x[15]), capture_reset_count=int(x[16]))
 
 
 class ZmpCorrection:
@@ -534,18 +545,24 @@ class ZmpCorrection:
         return s
 
     def capture_polygon(self, zmp_polygon: SupportPolygon) -> SupportPolygon:
-        """The ZMP polygon shrunk by capture_margin_m (the ZMP polygon itself
-        when that leaves no area, e.g. a very small single support)."""
+        """The ZMP polygon shrunk by capture_margin_m; by a half, a quarter...
+        of it (down to 0.5 mm) when that leaves no area (a narrow single
+        support), the ZMP polygon itself as a last resort."""
         key = (zmp_polygon.vertices.tobytes(), -self.config.capture_margin_m)
         s = self._shrunk.get(key)
         if s is None:
-            try:
-                s = shrink(zmp_polygon, self.config.capture_margin_m)
-            except DegeneratePolygonError:
+            m = self.config.capture_margin_m
+            s = zmp_polygon
+            while m >= 5e-4:
+                try:
+                    s = shrink(zmp_polygon, m)
+                    break
+                except DegeneratePolygonError:
+                    m *= 0.5
+            if m < self.config.capture_margin_m:
                 _log.warning("capture_margin_m %.4g m leaves no area of the ZMP polygon; "
-                             "using the ZMP polygon for the capture point",
-                             self.config.capture_margin_m)
-                s = zmp_polygon
+                             "using %.4g m", self.config.capture_margin_m,
+                             m if s is not zmp_polygon else 0.0)
             self._shrunk[key] = s
         return s
 
@@ -564,7 +581,8 @@ class ZmpCorrection:
                               p_WZmp=s.p_WZmp.copy(), initialized=s.initialized,
                               constraint_active=False, solve_ok=False,
                               fallback_count=s.fallback_count + 1, solve_time_ms=0.0,
-                              tick_count=s.tick_count + 1)
+                              tick_count=s.tick_count + 1,
+                              capture_reset_count=s.capture_reset_count)
 
     # -- the tick ---------------------------------------------------------
     def tick(self, state: CorrectorState, p_WCoM_desired: np.ndarray,
@@ -596,7 +614,8 @@ class ZmpCorrection:
                 if h_ok else s.p_WZmp.copy()
             return CorrectorState(p_WCoM=d.copy(), v_WCoM=v_fd, p_WCoM_desired_prev=d.copy(),
                                   p_WZmp=p_zmp, initialized=True, solve_ok=True,
-                                  fallback_count=s.fallback_count, tick_count=s.tick_count + 1)
+                                  fallback_count=s.fallback_count, tick_count=s.tick_count + 1,
+                                  capture_reset_count=s.capture_reset_count)
 
         if not h_ok:
             return self._hold(s, f"invalid measured CoM height {h} m "
@@ -616,6 +635,18 @@ class ZmpCorrection:
 
         t0 = time.perf_counter()
         k = lipm_gain(T, g, h)
+        resets = s.capture_reset_count
+        if cfg.capture_constraint:
+            Pc = self.capture_polygon(P)
+            beta, lam = dcm_coefficients(T, k)
+            xi = c + beta * v
+            if signed_distance(Pc, xi) < -cfg.capture_reset_m:
+                # Not capturable (the support shrank under the CoM, e.g. a
+                # foot unloaded): a LIPM reference would diverge for ever.
+                # Reset its velocity so the capture point is back on P'.
+                xi = project(Pc, xi)
+                v = (xi - c) / beta
+                resets += 1
         v_des = v_fd + cfg.position_gain_per_s * (s.p_WCoM_desired_prev - c)
         p_unc = lipm_zmp(c, v, v_des, k)
         p_reg = p_unc if self._target is RegularisationTarget.DESIRED_ZMP else centroid(P)
@@ -625,9 +656,6 @@ class ZmpCorrection:
         q = -2.0 * (self._R @ p_unc + Wk @ p_reg)
         A_cap = b_cap = None
         if cfg.capture_constraint:
-            Pc = self.capture_polygon(P)
-            beta, lam = dcm_coefficients(T, k)
-            xi = c + beta * v
             # The ZMP at the projection of ξ onto the ZMP polygon keeps ξ
             # where it is if it can (ξ ∈ P), else lets it diverge the least.
             xi_next_at = lam * xi - (lam - 1.0) * project(P, xi)
@@ -655,4 +683,4 @@ class ZmpCorrection:
                               fallback_count=s.fallback_count, solve_time_ms=dt_ms,
                               zmp_constraint_active=sol.zmp_active,
                               capture_constraint_active=sol.capture_active,
-                              tick_count=s.tick_count + 1)
+                              tick_count=s.tick_count + 1, capture_reset_count=resets)

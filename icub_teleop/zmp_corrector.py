@@ -19,7 +19,11 @@ eq. (13) come from:
 * ``measured``: the robot's measured CoM position and velocity, as in the
   paper ("the last CoM velocity ... measured from the robot"). It corrects
   against what the robot actually does, at the price of the properties above
-  (the output is then measured + T ṗ, never the input itself).
+  (the output is then measured + T ṗ, never the input itself). With the
+  PD-driven simulated iCub it is unstable: in the closed-loop fall_back run a
+  5 mm/s settling transient at the start was never braked (each tick re-bases
+  the reference on the lagging robot, one tick ahead of it) and the robot
+  walked its CoM off its feet within 1.2 s.
 
 Before the first tick an initialization event puts the reference at rest on
 the desired CoM (or the measured one if the desired is not finite yet).
@@ -59,7 +63,8 @@ class ZmpCorrector(LeafSystem):
       p_WZmp (2) [m]: the ZMP of the tick (the desired motion's LIPM ZMP in
         pass-through),
       status (4): [constraint_active, solve_ok, fallback_count, solve_time_ms],
-      active_constraints (2): [zmp_polygon_active, capture_point_active].
+      diagnostics (4): [zmp_polygon_active, capture_point_active,
+        capture_reset_count, tick_count].
     """
 
     def __init__(self, config: ZmpCorrectorConfig | None = None,
@@ -78,11 +83,12 @@ class ZmpCorrector(LeafSystem):
         state_only = {self.discrete_state_ticket(self._xd)}
         for name, sl in (("p_WCoM_corrected", slice(0, 2)),
                          ("v_WCoM_corrected", slice(2, 4)),
-                         ("p_WZmp", slice(6, 8)),
-                         ("active_constraints", slice(13, 15))):
+                         ("p_WZmp", slice(6, 8))):
             self.DeclareVectorOutputPort(
                 name, sl.stop - sl.start, self._copier(sl), prerequisites_of_calc=state_only)
         self.DeclareVectorOutputPort("status", 4, self._calc_status,
+                                     prerequisites_of_calc=state_only)
+        self.DeclareVectorOutputPort("diagnostics", 4, self._calc_diagnostics,
                                      prerequisites_of_calc=state_only)
 
     # -- ports / introspection -------------------------------------------
@@ -103,6 +109,10 @@ class ZmpCorrector(LeafSystem):
     def _calc_status(self, context: Context, out: BasicVector) -> None:
         x = context.get_discrete_state(self._xd).get_value()
         out.SetFromVector(x[[9, 10, 11, 12]])
+
+    def _calc_diagnostics(self, context: Context, out: BasicVector) -> None:
+        x = context.get_discrete_state(self._xd).get_value()
+        out.SetFromVector(x[[13, 14, 16, 15]])
 
     # -- events -----------------------------------------------------------
     def _read(self, context: Context) -> tuple[np.ndarray, np.ndarray, SupportPolygon | None]:

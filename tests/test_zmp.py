@@ -313,7 +313,9 @@ def test_synthetic_hip_roll_on_the_robot_is_balanced_and_passes_through():
     if D is None:
         pytest.skip("icub_teleop.motion.synthetic not available")
     poly = POLYGONS["double_rotated_20deg"]
-    cfg = ZmpCorrectorConfig()
+    # its ZMP comes within 1.3 cm of the feet's edge: balanced for a 1 cm
+    # margin (the 2 cm default corrects it)
+    cfg = ZmpCorrectorConfig(margin_m=0.01)
     assert _premise_balanced(D, H_COM, poly, cfg), \
         "the synthetic hip_roll, mapped onto the robot's feet, is no longer balanced"
     _, out = run(cfg, D, poly)

@@ -5,7 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from icub_teleop.polygon import SupportPolygon, convex_hull, rect_corners, shrink
+from icub_teleop.polygon import (
+    DegeneratePolygonError,
+    SupportPolygon,
+    convex_hull,
+    rect_corners,
+    shrink,
+)
 from icub_teleop.zmp import CorrectorState, ZmpCorrection, ZmpCorrectorConfig
 
 T = 0.004  # controller period [s]
@@ -137,6 +143,13 @@ def synthetic_reference(name: str, lateral_gain: float = 1.0) -> np.ndarray | No
 
 
 def shrunk(poly: SupportPolygon, cfg: ZmpCorrectorConfig) -> tuple[SupportPolygon, SupportPolygon]:
-    """(ZMP polygon, capture polygon) of a config."""
+    """(ZMP polygon, capture polygon) of a config: the capture margin is
+    halved until the polygon keeps some area (narrow single support)."""
     P = shrink(poly, cfg.margin_m)
-    return P, shrink(P, cfg.capture_margin_m)
+    m = cfg.capture_margin_m
+    while m >= 5e-4:
+        try:
+            return P, shrink(P, m)
+        except DegeneratePolygonError:
+            m /= 2
+    return P, P
