@@ -630,3 +630,32 @@ def test_regularisation_towards_polygon_centre_biases_a_balanced_motion():
                     ZmpCorrectorConfig())
     _, out = run(cfg, D, poly)
     assert np.max(np.abs(stack(out, "p_WCoM") - D)) > 1e-4
+
+
+def test_support_flicker_does_not_make_the_reference_run_away():
+    """The measured polygon drops to the left foot for 0.48 s (a foot
+    unloading in the closed loop) with the CoM between the feet: the capture
+    point is far outside, the velocity is reset (counted), the reference
+    shifts onto the left foot and comes back to the desired CoM afterwards;
+    without the reset it diverges (what made the closed-loop hip_roll fall)."""
+    two, one = POLYGONS["double_rotated_20deg"], POLYGONS["single_left"]
+    D = np.zeros((1000, 2))
+    polys = [two] * 100 + [one] * 120 + [two] * 780
+    finals = {}
+    for reset_m in (ZmpCorrectorConfig().capture_reset_m, 1e9):
+        cfg = ZmpCorrectorConfig(capture_reset_m=reset_m)
+        corr = ZmpCorrection(cfg)
+        s = corr.initial_state(D[0])
+        C = []
+        for d, poly in zip(D, polys):
+            s = corr.tick(s, d, np.r_[0, 0, H_COM, 0, 0, 0], poly)
+            C.append(s.p_WCoM)
+        finals[reset_m] = (np.array(C), s)
+    C, s = finals[ZmpCorrectorConfig().capture_reset_m]
+    P, Pc = shrunk(two, ZmpCorrectorConfig())
+    assert s.capture_reset_count >= 1 and s.fallback_count == 0
+    assert np.all(signed_distance(P, C) >= 0)
+    assert np.linalg.norm(s.p_WCoM - D[-1]) < 1e-3 and np.linalg.norm(s.v_WCoM) < 1e-2
+    C0, s0 = finals[1e9]
+    assert s0.capture_reset_count == 0
+    assert np.min(signed_distance(P, C0)) < -0.1
