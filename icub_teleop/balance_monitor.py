@@ -5,9 +5,12 @@ At a fixed period it reads the plant state and contact results and latches:
 - the support polygon: convex hull of the sole corner points that carry a
   normal force above a threshold (None when fewer than three corners do);
   this is the physical criterion the runs are judged by,
-- the feet polygon: hull of the whole soles of the feet that touch the
-  ground (what a controller plans with: it does not collapse when a foot
-  rocks onto an edge),
+- the feet polygon: hull of the whole soles of the stance feet of the
+  planned contact mode (input `contact_mode`; unconnected: of the feet that
+  touch the ground). This is what the ZMP corrector plans with: it does not
+  collapse when a foot rocks onto an edge or unloads, which would otherwise
+  close a loop (polygon shrinks to one foot -> CoM kept over that foot ->
+  the other foot stays unloaded),
 - the CoM position and velocity, p_WCoM, v_WCoM [m, m/s],
 - the ZMP of the measured CoM motion under the LIPM,
   p_WZmp = p_CoM - (h / g) a_CoM, with a_CoM a low-passed finite difference,
@@ -74,6 +77,10 @@ class BalanceMonitor(LeafSystem):
         self._state_in = self.DeclareVectorInputPort("plant_state", nx)
         self._contacts_in = self.DeclareAbstractInputPort(
             "contact_results", Value(ContactResults()))
+        # optional: the planned contact mode (0 double, 1 left, 2 right
+        # support, from the retargeting mapper) selects the feet of
+        # `feet_polygon`; unconnected, the feet touching the ground do.
+        self._mode_in = self.DeclareVectorInputPort("contact_mode", 1)
         self._x = self.DeclareDiscreteState(STATE_SIZE)
         self._poly = self.DeclareAbstractState(Value[object](None))
         self._feet_poly = self.DeclareAbstractState(Value[object](None))
@@ -221,12 +228,20 @@ class BalanceMonitor(LeafSystem):
             x[SLICES[field_name]] = (float(polygon.signed_distance(poly, x[SLICES[point]]))
                                      if poly is not None else -np.inf)
         state.get_mutable_abstract_state(self._poly).set_value(poly)
-        # the whole sole rectangles of the feet touching the ground
-        feet = [k for k in range(2) if mask[4 * k:4 * k + 4].any()]
+        # the whole sole rectangles of the planned stance feet (or, without a
+        # plan, of the feet touching the ground)
+        if self._mode_in.HasValue(context):
+            mode = int(round(float(self._mode_in.Eval(context)[0])))
+            feet = {1: [0], 2: [1]}.get(mode, [0, 1])
+        else:
+            feet = [k for k in range(2) if mask[4 * k:4 * k + 4].any()]
         feet_poly = None
         if feet:
             try:
-                feet_poly = polygon.convex_hull(np.vstack([p_WC_all[k][:, :2] for k in feet]))
+                # rounded to 0.1 mm: the same polygon tick after tick while the
+                # feet stand still (consumers cache on its vertices)
+                feet_poly = polygon.convex_hull(
+                    np.round(np.vstack([p_WC_all[k][:, :2] for k in feet]), 4))
             except polygon.DegeneratePolygonError:
                 feet_poly = None
         state.get_mutable_abstract_state(self._feet_poly).set_value(feet_poly)

@@ -62,6 +62,9 @@ from .tasks import (
 )
 
 PAPER_STACK = "(lFoot + rFoot + head) / (com + base + torso + lArm + rArm)"
+# The stack models/controller.yaml ships: the paper's, with the CoM on a
+# level of its own above the base (see the comment there and README).
+BALANCE_FIRST_STACK = "(lFoot + rFoot + head) / com / (base + torso + lArm + rArm)"
 TASK_TYPES = ("frame_pose", "com", "base", "posture")
 
 
@@ -105,7 +108,7 @@ class DifferentialIkConfig:
     """models/controller.yaml, typed. Units: s, 1/s."""
 
     period_s: float = 0.004
-    stack: str = PAPER_STACK
+    stack: str = BALANCE_FIRST_STACK
     tasks: dict[str, TaskConfig] = field(default_factory=paper_tasks)
     damping: float = 1e-4  # weight of |v|^2 on every level
     joint_limit_gain: float = 0.05  # fraction of the distance to a limit per tick, (0, 1]

@@ -239,19 +239,25 @@ def project(poly: SupportPolygon, p: np.ndarray) -> np.ndarray:
     return C[np.argmin(np.einsum("ij,ij->i", C - q, C - q))].copy()
 
 
-def shrink(poly: SupportPolygon, margin: float) -> SupportPolygon:
+def shrink(poly: SupportPolygon, margin) -> SupportPolygon:
     """The polygon with every edge moved inward by margin [m] (>= 0).
 
+    margin: a float (the same for every edge) or (m_x, m_y): the Minkowski
+    difference with the box [-m_x, m_x] x [-m_y, m_y], i.e. each edge with
+    unit normal a moves in by m_x |a_x| + m_y |a_y| (a larger margin
+    sideways than fore-aft, say).
     Edges that vanish are dropped (the result is the intersection of the
     offset halfspaces). Raises DegeneratePolygonError when the margin leaves
     no area (margin >= the inradius), ValueError for a negative margin.
     """
-    margin = float(margin)
-    if not np.isfinite(margin) or margin < 0.0:
-        raise ValueError(f"shrink margin must be finite and >= 0 m, got {margin}")
-    if margin == 0.0:
+    m = np.atleast_1d(np.asarray(margin, dtype=float))
+    if m.shape not in ((1,), (2,)) or not np.all(np.isfinite(m)) or np.any(m < 0.0):
+        raise ValueError(f"shrink margin must be finite and >= 0 m (a float or (m_x, m_y)), "
+                         f"got {margin}")
+    if np.all(m == 0.0):
         return poly
-    A, b = poly.A, poly.b - margin
+    offset = m[0] if m.shape == (1,) else np.abs(poly.A) @ m
+    A, b = poly.A, poly.b - offset
     K = b.shape[0]
     # All pairwise intersections of the offset edge lines, kept if inside all
     # offset halfspaces; their hull is the shrunk polygon (K is small).

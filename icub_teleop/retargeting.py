@@ -212,7 +212,7 @@ class ComConfig:
     human_toe_front_m: float = 0.15
     human_reference_pelvis_height_m: float = 0.954
     scale_human_range: bool = True
-    robot_margin_m: float = 0.02
+    robot_margin_m: float = 0.04  # as the ZMP corrector's fore-aft margin
     offset_range: list[float] = field(default_factory=lambda: [0.0, 1.0])
     orthogonal_reference: str = "start"  # project default: no jump at the start
 
@@ -733,6 +733,7 @@ class Retargeter:
         self.p_WL_R, self.p_WR_R = robot.p_WSoles[0, :2], robot.p_WSoles[1, :2]
         self.n_R = forward_normal(self.p_WL_R, self.p_WR_R)
         self.safe_polygon = polygon.shrink(robot.support, cfg.com.robot_margin_m)
+        self._safe_centroid = polygon.centroid(self.safe_polygon)
         # robot heading: root_link's x axis points backward
         self.R_WG0 = heading_rotation(robot.R_WB_start, np.array([-1.0, 0.0, 0.0]))
         self.yaw_B0 = float(rpy_from_matrix(robot.R_WB_start)[2])
@@ -814,7 +815,11 @@ class Retargeter:
         o_c = min(max(o, c.offset_range[0]), c.offset_range[1])
         p_line = point_on_feet_line(o_c, self.p_WL_R, self.p_WR_R)
         if polygon.signed_distance(self.safe_polygon, p_line) < 0:
+            # onto the polygon, then 1 um inside: on the boundary itself an
+            # edge a few urad off parallel to n would bound the extent at t = 0
             p_line = polygon.project(self.safe_polygon, p_line)
+            inward = self._safe_centroid - p_line
+            p_line = p_line + 1e-6 * inward / max(np.linalg.norm(inward), 1e-12)
         t_lo, t_hi = line_extent_in_polygon(self.safe_polygon, p_line, self.n_R)
         back_H, forw_H = self.human_com_range(start)
         delta_H = com_orthogonal_displacement(frame.p_WCoM, feet[0], feet[1])

@@ -17,7 +17,7 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
 from pydrake.visualization import VisualizationConfig
 
-from .diff_ik_controller import DifferentialIkConfig, validate_config
+from .diff_ik_controller import DifferentialIkConfig, load_controller_config, validate_config
 from .meshcat_viz import TeleopVisualizerConfig
 from .mvn_source import MvnSourceConfig
 from .paths import diagrams_dir
@@ -59,7 +59,9 @@ class BalanceConfig:
     """BalanceMonitor settings: when the robot counts as fallen."""
 
     period_s: float = 0.004
-    fall_base_drop_m: float = 0.15  # base below its start height by this much
+    # base below its start height by this much: deeper than any squat the
+    # retargeting may command (base height_range_m goes down to -0.30 m)
+    fall_base_drop_m: float = 0.35
     fall_foot_tilt_deg: float = 20.0  # a foot tilted past this
     contact_force_threshold_n: float = 1.0  # a corner point is "in contact" above it
     lipm_zmp_filter_hz: float = 20.0  # low-pass of the measured-CoM LIPM ZMP
@@ -123,7 +125,8 @@ class Scenario:
     mvn_source: MvnSourceConfig = field(default_factory=MvnSourceConfig)
     retargeting: RetargetingConfig = field(default_factory=RetargetingConfig)
     zmp: ZmpCorrectorConfig = field(default_factory=ZmpCorrectorConfig)
-    controller: DifferentialIkConfig = field(default_factory=DifferentialIkConfig)
+    # default: models/controller.yaml (one source of truth for the stack)
+    controller: DifferentialIkConfig = field(default_factory=load_controller_config)
     visualizer: TeleopVisualizerConfig = field(default_factory=TeleopVisualizerConfig)
 
     def apply_cli(self, args) -> None:

@@ -168,10 +168,10 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
         add_pushes(builder, station, scenario)
 
     builder.Connect(source.GetOutputPort("human_frame"), mapper.GetInputPort("human_frame"))
+    builder.Connect(mapper.GetOutputPort("contact_mode"), monitor.GetInputPort("contact_mode"))
     builder.Connect(mapper.GetOutputPort("p_WCoM_desired"), zmp.GetInputPort("p_WCoM_desired"))
     builder.Connect(monitor.GetOutputPort("com_state"), zmp.GetInputPort("com_state_measured"))
-    if not scenario.kinematic:
-        builder.Connect(monitor.GetOutputPort("feet_polygon"), zmp.GetInputPort("support_polygon"))
+    builder.Connect(monitor.GetOutputPort("feet_polygon"), zmp.GetInputPort("support_polygon"))
     builder.Connect(mapper.GetOutputPort("q_desired"), controller.GetInputPort("q_desired"))
     builder.Connect(mapper.GetOutputPort("q_desired_rate"), controller.GetInputPort("q_desired_rate"))
     builder.Connect(mapper.GetOutputPort("base_ref"), controller.GetInputPort("base_ref"))
@@ -323,12 +323,12 @@ def teleop_summary(signals: dict, scenario: Scenario, icub: IcubModel) -> dict:
     out["com_rmse_m"] = float(np.sqrt(np.mean(np.sum((cc[:, :m].T - b[:m, BAL["p_WCoM"]][:, :2]) ** 2, axis=1))))
     cd = signals["com_desired"]
     out["com_correction_max_m"] = float(np.max(np.linalg.norm(cd - cc, axis=0)))
-    # controller tick time
+    # controller tick time (status layout: DifferentialIkController.status_names)
     st = signals["controller_status"]
-    from .diff_ik_controller import DifferentialIkController as _C  # status layout
-    L = (st.shape[0] - 2) // 2
+    L = (st.shape[0] - 3) // 2
     out["controller_tick_ms"] = _stats_ms(st[2 * L])
     out["controller_fallbacks"] = int(st[2 * L + 1, -1])
+    out["controller_levels"] = L
     zs = signals["zmp_status"]
     out["zmp_constraint_active_fraction"] = float(np.mean(zs[0] > 0.5))
     out["zmp_fallbacks"] = int(zs[2, -1])

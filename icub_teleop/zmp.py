@@ -155,8 +155,18 @@ class ZmpCorrectorConfig:
     regularisation_target: "desired_zmp" | "polygon_centre".
     reference_source: "reference" | "measured" (see zmp_corrector.py).
     margin_m: safety margin the support polygon is shrunk by [m] (the ZMP
-      polygon). 2 cm: in the closed-loop hip_roll run (iCub, SAP contact)
-      1 cm let the real CoP reach the sole edge and the robot roll over.
+      polygon). Default 4 cm fore-aft and 5.5 cm sideways (margin_y_m), from
+      the closed-loop runs on iCub with SAP contact: the real CoP runs
+      2-5 cm past the LIPM ZMP of the reference (pelvis/trunk angular
+      momentum, vertical CoM acceleration, PD lag), and with 1-3 cm the
+      robot rolled over a sole edge in hip_roll and over its heels in
+      fall_back; with 4 / 5.5 cm all four paper scenarios keep the measured
+      ZMP inside (README, "The paper's experiments").
+    margin_y_m: a different margin across (world y) than along (x) [m]:
+      the polygon minus the box [±margin_m] x [±margin_y_m] (Minkowski
+      difference); < 0 uses margin_m. Sideways the whole-body motion (pelvis
+      and trunk roll) drives the real ZMP further past the LIPM's than fore-
+      aft, and iCub's soles are only 6 cm wide.
     capture_constraint: also keep the discrete capture point inside the ZMP
       polygon shrunk by a further capture_margin_m [m] (> 0 so that a CoM
       brought to rest by the constraint can start back inwards).
@@ -172,7 +182,8 @@ class ZmpCorrectorConfig:
     """
 
     enabled: bool = True
-    margin_m: float = 0.02
+    margin_m: float = 0.04
+    margin_y_m: float = 0.055  # lateral (world y) margin [m]; < 0: margin_m
     R_weights: list[float] = field(default_factory=lambda: [1.0, 1.0])
     regularisation_weights: list[float] = field(default_factory=lambda: [1e-4, 2e-4])
     regularisation_target: str = RegularisationTarget.DESIRED_ZMP.value
@@ -214,6 +225,8 @@ class ZmpCorrectorConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise bad(name, f"must be finite and > 0, got {v}")
+        if not math.isfinite(self.margin_y_m):
+            raise bad("margin_y_m", f"must be finite, got {self.margin_y_m}")
         for name in ("margin_m", "capture_margin_m", "capture_reset_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -533,12 +546,18 @@ class ZmpCorrection:
         self.last_error: str = ""
 
     # -- helpers ----------------------------------------------------------
+    def margin_xy(self):
+        """margin_m (a disc: every edge in by it) or, with margin_y_m >= 0,
+        (margin_m, margin_y_m) (a box, see polygon.shrink)."""
+        c = self.config
+        return c.margin_m if c.margin_y_m < 0 else (c.margin_m, c.margin_y_m)
+
     def shrunk_polygon(self, polygon: SupportPolygon) -> SupportPolygon:
-        """polygon shrunk by margin_m (cached by content)."""
-        key = (polygon.vertices.tobytes(), self.config.margin_m)
+        """polygon shrunk by the margins (cached by content)."""
+        key = (polygon.vertices.tobytes(), self.margin_xy())
         s = self._shrunk.get(key)
         if s is None:
-            s = shrink(polygon, self.config.margin_m)
+            s = shrink(polygon, self.margin_xy())
             if len(self._shrunk) > 16:
                 self._shrunk.clear()
             self._shrunk[key] = s

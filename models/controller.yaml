@@ -8,7 +8,14 @@
 # Joint position limits (as velocity bounds over the tick, scaled by
 # joint_limit_gain) and joint speed limits (models/icub.yaml) on every level.
 period_s: 0.004
-stack: "(lFoot + rFoot + head) / (com + base + torso + lArm + rArm)"
+# The paper's stack is "(lFoot + rFoot + head) / (com + base + torso + lArm + rArm)".
+# Here the CoM gets a level of its own, above the base: with the paper's
+# stack the base height/orientation task (soft, same level) pulls the CoM off
+# its balanced reference whenever the two conflict (joint limits: the ankles
+# stop at -30 deg in a deep drop), and in the fall_back scenario the robot
+# sat back over its heels and fell (README, "The paper's experiments").
+# Balance first, then mimicry of the base.
+stack: "(lFoot + rFoot + head) / com / (base + torso + lArm + rArm)"
 damping: 1.0e-4            # weight of |v|^2 on every level
 joint_limit_gain: 0.05     # a tick may cover at most this fraction of the way to a limit (80 ms time constant: no jerk at a limit)
 integration: open_loop     # open_loop (own configuration) | measured (from plant_state)

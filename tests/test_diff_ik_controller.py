@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from pydrake.systems.analysis import Simulator
 
 from icub_teleop.diff_ik_controller import (
-    PAPER_STACK,
+    PAPER_STACK, BALANCE_FIRST_STACK,
     ControllerConfigError,
     DifferentialIkConfig,
     DifferentialIkController,
@@ -74,9 +74,11 @@ class Run:
 
 
 # ---------------------------------------------------------------- config
-def test_controller_yaml_is_the_papers_stack():
+def test_controller_yaml_is_the_papers_stack_with_the_com_first():
     cfg = load_controller_config()
-    assert cfg.stack == PAPER_STACK
+    # the paper's tasks; the CoM on a level of its own above the base
+    assert cfg.stack == BALANCE_FIRST_STACK
+    assert PAPER_STACK.replace("com + ", "") == cfg.stack.replace("com / ", "")
     assert cfg.period_s == 0.004
     assert cfg.integration == "open_loop" and cfg.solver == "active_set"
     assert cfg.tasks["lFoot"].frame == "l_sole" and cfg.tasks["rFoot"].frame == "r_sole"
@@ -110,7 +112,8 @@ def test_ports(controller, model):
         assert controller.GetInputPort(name).size() == size
     assert controller.GetOutputPort("desired_state").size() == 64
     assert controller.GetOutputPort("configuration").size() == plant.num_positions()
-    assert controller.GetOutputPort("status").size() == len(controller.status_names()) == 7
+    assert controller.GetOutputPort("status").size() == len(controller.status_names()) \
+        == 2 * controller.num_levels + 3
 
 
 # ---------------------------------------------------------------- behaviour

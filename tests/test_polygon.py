@@ -230,3 +230,21 @@ def test_project_is_the_closest_point(points, p):
     B = (V + s * (W - V)).reshape(-1, 2)
     assert np.linalg.norm(q - p) <= np.min(np.linalg.norm(B - np.asarray(p), axis=1)) + 1e-12
     assert abs(signed_distance(poly, q)) < 1e-12
+
+
+def test_shrink_by_a_box_moves_each_edge_by_its_support_value():
+    from icub_teleop.polygon import rect_polygon, shrink, signed_distance
+    import numpy as np
+
+    rect = rect_polygon(np.zeros(2), (0.15, 0.19))
+    s = shrink(rect, (0.04, 0.055))
+    assert np.allclose(np.sort(np.abs(s.vertices), axis=0)[0], [0.075 - 0.04, 0.095 - 0.055])
+    # a rotated square: the box's support value along the diagonal normal
+    sq = rect_polygon(np.zeros(2), (0.2, 0.2), np.pi / 4)
+    s2 = shrink(sq, (0.02, 0.04))
+    n = np.array([1.0, 1.0]) / np.sqrt(2)
+    h = 0.02 * abs(n[0]) + 0.04 * abs(n[1])
+    d0 = float(signed_distance(sq, np.zeros(2)))
+    assert float(signed_distance(s2, np.zeros(2))) == pytest.approx(d0 - h, abs=1e-12)
+    # a scalar margin is the disc (every edge by the same amount)
+    assert float(signed_distance(shrink(rect, 0.03), np.zeros(2))) == pytest.approx(0.075 - 0.03)

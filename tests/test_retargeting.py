@@ -26,6 +26,7 @@ from icub_teleop.motion.rotations import matrix_to_quat, rot_y, rot_z
 from icub_teleop.motion.synthetic import Skeleton, make_motion
 from icub_teleop.mvn_source import MvnSource, MvnSourceConfig
 from icub_teleop.retargeting import (
+    ComConfig,
     DOUBLE_SUPPORT, LEFT_SUPPORT, RIGHT_SUPPORT, ContactConfig, ContactState, HumanStart,
     JointMapError, Retargeter, RetargetingConfig, RobotTargets, com_offset,
     com_orthogonal_displacement, foot_points, forward_normal, load_joint_map,
@@ -216,8 +217,15 @@ def _robot_front_back(targets: RobotTargets, margin: float) -> tuple[float, floa
     return x + f.x_front - c - margin, x + f.x_back - c + margin
 
 
+def _eq5_config() -> ComConfig:
+    """A robot margin smaller than half a sole's width (2.7 cm): the feet
+    line's ends (the sole centres) are inside the safe polygon, so eq. (5)
+    shows unclamped. (The default 4 cm clamps them: see the next tests.)"""
+    return ComConfig(robot_margin_m=0.02)
+
+
 def test_com_on_the_left_foot_midway_and_at_the_human_limits(targets):
-    r = retargeter(targets)
+    r = retargeter(targets, com=_eq5_config())
     back_H, forw_H = r.human_com_range(START)
     feet = foot_points(NPOSE.p_WS)
     n = forward_normal(feet[0], feet[1])
@@ -239,12 +247,24 @@ def test_com_on_the_left_foot_midway_and_at_the_human_limits(targets):
 
 
 def test_com_beyond_the_feet_is_clamped_onto_the_feet_line_ends(targets):
-    r = retargeter(targets)
+    r = retargeter(targets, com=_eq5_config())
     feet = foot_points(NPOSE.p_WS)
     far_left = feet[0, :2] + 3 * (feet[0, :2] - feet[1, :2])
     s = run_frames(r, [with_positions(NPOSE, p_WCoM=np.r_[far_left, 0.9])])
     assert s.output.o == 0.0
     assert s.output.p_WCoM_desired[1] == pytest.approx(targets.p_WSoles[0, 1])
+
+
+def test_with_the_default_margin_the_line_ends_are_clamped_into_the_safe_polygon(targets):
+    r = retargeter(targets)
+    assert r.config.com.robot_margin_m > 0.027  # more than half a sole's width
+    feet = foot_points(NPOSE.p_WS)
+    far_left = feet[0, :2] + 3 * (feet[0, :2] - feet[1, :2])
+    s = run_frames(r, [with_positions(NPOSE, p_WCoM=np.r_[far_left, 0.9])])
+    p = s.output.p_WCoM_desired
+    assert s.output.o == 0.0
+    assert polygon.signed_distance(r.safe_polygon, p) == pytest.approx(0.0, abs=1e-5)
+    assert abs(p[1]) < abs(targets.p_WSoles[0, 1])
 
 
 def test_start_anchored_reference_maps_the_start_onto_the_robot_start(targets):

@@ -34,6 +34,7 @@ from icub_teleop.zmp import (
 )
 
 from zmp_test_helpers import (
+    zmp_test_config,
     G,
     H_COM,
     POLYGONS,
@@ -101,7 +102,7 @@ solver_options: {max_iter: 50}
                 {"solver": "gurobi"}, {"R_weights": [1.0]}, {"margin_m": -0.01},
                 {"R_weights": [0.0, 1.0], "regularisation_weights": [0.0, 1.0]},
                 {"period_s": 0.0}):
-        c = ZmpCorrectorConfig(**bad)
+        c = zmp_test_config(**bad)
         with pytest.raises(ValueError, match="ZmpCorrectorConfig"):
             ZmpCorrection(c)
 
@@ -200,8 +201,8 @@ def test_every_solver_agrees_on_a_corrected_run(solver):
     """All solvers give the same corrected trajectory (to rounding)."""
     poly = POLYGONS["double_rotated_20deg"]
     D = hip_roll_reference(0.12, duration_s=2.0)
-    _, ref = run(ZmpCorrectorConfig(), D, poly)
-    _, out = run(ZmpCorrectorConfig(solver=solver), D, poly)
+    _, ref = run(zmp_test_config(), D, poly)
+    _, out = run(zmp_test_config(solver=solver), D, poly)
     assert out[-1].fallback_count == 0
     np.testing.assert_allclose(stack(out, "p_WCoM"), stack(ref, "p_WCoM"), atol=1e-9)
 
@@ -210,7 +211,7 @@ def test_corrector_tick_on_a_box_is_the_clamp_of_the_desired_zmp():
     """Paper case: feet aligned (box polygon), no capture constraint: each
     tick's ZMP is the clamp of the LIPM ZMP the desired asks for."""
     poly = POLYGONS["double_aligned"]
-    cfg = ZmpCorrectorConfig(capture_constraint=False)
+    cfg = zmp_test_config(capture_constraint=False)
     P = shrink(poly, cfg.margin_m)
     lo, hi = P.vertices.min(axis=0), P.vertices.max(axis=0)
     D = np.c_[0.5 * hip_roll_reference(0.12, 3.0)[:, 1], hip_roll_reference(0.12, 3.0)[:, 1]]
@@ -243,7 +244,7 @@ def test_matches_drake_zmp_planner_on_a_weight_shift():
     # the planner starts at rest on the origin, as the corrector does
     zmp_plan = np.array([(planner.get_nominal_com(ti) - H_COM / G * planner.get_nominal_comdd(ti)
                           ).ravel() for ti in t])
-    cfg = ZmpCorrectorConfig()
+    cfg = zmp_test_config()
     assert _premise_balanced(D, H_COM, poly, cfg)
     _, out = run(cfg, D, poly)
     np.testing.assert_allclose(stack(out, "p_WCoM"), D, atol=TOL)
@@ -257,7 +258,7 @@ def test_saturated_zmp_follows_the_analytic_lipm():
     allows: the ZMP stays on the edge and the CoM follows the LIPM solution
     c(t) = p + (c0 − p) cosh ωt + (v0/ω) sinh ωt about that edge."""
     poly = POLYGONS["double_aligned"]
-    cfg = ZmpCorrectorConfig(capture_constraint=False, position_gain_per_s=0.0)
+    cfg = zmp_test_config(capture_constraint=False, position_gain_per_s=0.0)
     P = shrink(poly, cfg.margin_m)
     y_lo = P.vertices[:, 1].min()
     t = np.arange(0.0, 0.6, T)
@@ -284,7 +285,7 @@ def test_saturated_zmp_follows_the_analytic_lipm():
 @pytest.mark.parametrize("source", ["reference", "measured_perfect_tracking"])
 def test_balanced_motion_passes_through_exactly(poly_name, source):
     poly = POLYGONS[poly_name]
-    cfg = ZmpCorrectorConfig()
+    cfg = zmp_test_config()
     rng = np.random.default_rng(sorted(POLYGONS).index(poly_name))
     W = rng.normal(scale=0.05, size=(6, 2))
     D = _fit_inside(min_jerk_path(W, np.full(5, 0.7)), H_COM, poly, cfg)
@@ -292,7 +293,7 @@ def test_balanced_motion_passes_through_exactly(poly_name, source):
     if source == "reference":
         _, out = run(cfg, D, poly)
     else:  # measured mode with a robot that tracks perfectly (LIPM model)
-        cfg = ZmpCorrectorConfig(reference_source="measured")
+        cfg = zmp_test_config(reference_source="measured")
         corr = ZmpCorrection(cfg)
         s = corr.initial_state(D[0])
         out = []
@@ -315,7 +316,7 @@ def test_synthetic_hip_roll_on_the_robot_is_balanced_and_passes_through():
     poly = POLYGONS["double_rotated_20deg"]
     # its ZMP comes within 1.3 cm of the feet's edge: balanced for a 1 cm
     # margin (the 2 cm default corrects it)
-    cfg = ZmpCorrectorConfig(margin_m=0.01)
+    cfg = zmp_test_config(margin_m=0.01)
     assert _premise_balanced(D, H_COM, poly, cfg), \
         "the synthetic hip_roll, mapped onto the robot's feet, is no longer balanced"
     _, out = run(cfg, D, poly)
@@ -336,7 +337,7 @@ def test_random_balanced_trajectories_pass_through_exactly(data):
     # a squat-like smooth CoM height between 0.42 and 0.50 m
     amp, f = data.draw(st.floats(0.0, 0.04)), data.draw(st.floats(0.1, 1.0))
     h = 0.46 + amp * np.sin(2 * np.pi * f * T * np.arange(len(D0)))
-    cfg = ZmpCorrectorConfig(solver=data.draw(st.sampled_from(QP_SOLVERS)))
+    cfg = zmp_test_config(solver=data.draw(st.sampled_from(QP_SOLVERS)))
     D = _fit_inside(D0, h, poly, cfg, fill=data.draw(st.floats(0.1, 0.95)))
     if np.ptp(D0, axis=0).max() < 1e-9:
         return
@@ -349,7 +350,7 @@ def test_random_balanced_trajectories_pass_through_exactly(data):
 def test_pass_through_when_disabled():
     poly = POLYGONS["double_aligned"]
     D = fall_back_reference()
-    _, out = run(ZmpCorrectorConfig(enabled=False), D, poly)
+    _, out = run(zmp_test_config(enabled=False), D, poly)
     np.testing.assert_array_equal(stack(out, "p_WCoM"), D)
     np.testing.assert_allclose(stack(out, "p_WZmp"), desired_zmp(D, H_COM), atol=1e-12)
     assert not any(o.constraint_active for o in out)
@@ -424,7 +425,7 @@ def test_unbalanced_reference_is_corrected_into_the_polygon(ref, poly_name):
     if D is None:
         pytest.skip("icub_teleop.motion.synthetic not available")
     poly = POLYGONS[poly_name]
-    cfg = ZmpCorrectorConfig()
+    cfg = zmp_test_config()
     P, Pc = shrunk(poly, cfg)
     assert np.min(signed_distance(P, desired_zmp(D, H_COM))) < -0.005, "premise: unbalanced"
     _, out = run(cfg, D, poly)
@@ -436,7 +437,7 @@ def test_unbalanced_reference_is_corrected_into_the_polygon(ref, poly_name):
 def test_single_support_sway_is_corrected():
     poly = POLYGONS["single_left"]
     D = hip_roll_reference(0.05) + [0.0, 0.07]  # ±5 cm about the foot centre
-    cfg = ZmpCorrectorConfig()
+    cfg = zmp_test_config()
     _, out = run(cfg, D, poly)
     _check_corrected(cfg, D, poly, H_COM, out)
 
@@ -447,14 +448,14 @@ def test_without_the_capture_constraint_eq13_alone_lets_the_com_run_away():
     and diverges (why the capture constraint is on by default)."""
     poly = POLYGONS["double_aligned"]
     D = fall_back_reference(duration_s=2.5)
-    cfg = ZmpCorrectorConfig(capture_constraint=False)
+    cfg = zmp_test_config(capture_constraint=False)
     _, out = run(cfg, D, poly)
     _check_corrected(cfg, D, poly, H_COM, out)
     P = shrink(poly, cfg.margin_m)
     assert np.min(signed_distance(P, stack(out, "p_WCoM"))) < -0.5
     # with it, the CoM comes to rest inside, capture_margin_m from the edge
-    _, out2 = run(ZmpCorrectorConfig(), D, poly)
-    P, Pc = shrunk(poly, ZmpCorrectorConfig())
+    _, out2 = run(zmp_test_config(), D, poly)
+    P, Pc = shrunk(poly, zmp_test_config())
     assert np.all(signed_distance(Pc, stack(out2, "p_WCoM")) >= -1e-9)
     assert abs(signed_distance(Pc, out2[-1].p_WCoM)) < 1e-3
     assert np.linalg.norm(out2[-1].v_WCoM) < 1e-3
@@ -467,9 +468,9 @@ def test_after_the_operator_comes_back_the_reference_returns_to_the_desired():
     D = np.vstack([hip_roll_reference(0.12, duration_s=3.9),  # ends near 0, moving
                    min_jerk_path(np.array([hip_roll_reference(0.12, 3.9)[-1], [0.0, 0.0]]),
                                  [1.0], t0=0.0, tail=3.0)])
-    _, out = run(ZmpCorrectorConfig(), D, poly)
+    _, out = run(zmp_test_config(), D, poly)
     assert np.linalg.norm(out[-1].p_WCoM - D[-1]) < 1e-4
-    _, out0 = run(ZmpCorrectorConfig(position_gain_per_s=0.0), D, poly)
+    _, out0 = run(zmp_test_config(position_gain_per_s=0.0), D, poly)
     assert np.linalg.norm(out0[-1].p_WCoM - D[-1]) > 1e-3
 
 
@@ -491,7 +492,7 @@ def test_random_unbalanced_trajectories_stay_balanced(data):
     # (OSQP is left out: on the slivers of feasible ZMPs a changing h can
     # leave it hits its iteration limit and the corrector holds; see
     # benchmarks/bench_zmp.py)
-    cfg = ZmpCorrectorConfig(solver=data.draw(st.sampled_from(["clarabel", "scs"])))
+    cfg = zmp_test_config(solver=data.draw(st.sampled_from(["clarabel", "scs"])))
     _, out = run(cfg, D, poly, h=h)
     _check_corrected(cfg, D, poly, h, out, expect_correction=False,
                      strict_capture=amp == 0.0)
@@ -504,7 +505,7 @@ def test_random_unbalanced_trajectories_stay_balanced(data):
 # ------------------------------------------------------- (d) polygons ----
 def test_degenerate_polygon_is_a_clear_error_and_the_corrector_holds():
     tiny = rect_polygon([0.0, 0.07], (0.12, 0.015))  # narrower than 2 × margin
-    cfg = ZmpCorrectorConfig()
+    cfg = zmp_test_config()
     with pytest.raises(DegeneratePolygonError, match="no support area"):
         shrink(tiny, cfg.margin_m)
     corr = ZmpCorrection(cfg)
@@ -526,7 +527,7 @@ def test_degenerate_polygon_is_a_clear_error_and_the_corrector_holds():
 def test_polygon_change_to_single_support_keeps_the_zmp_inside():
     """Weight on the left foot, then the right foot lifts: the capture point
     may be outside the new polygon; the QP stays feasible and the ZMP in."""
-    cfg = ZmpCorrectorConfig()
+    cfg = zmp_test_config()
     corr = ZmpCorrection(cfg)
     two, one = POLYGONS["double_rotated_20deg"], POLYGONS["single_left"]
     D = min_jerk_path(np.array([[0.0, 0.0], [0.0, 0.06]]), [1.0], t0=0.1, tail=2.0)
@@ -546,8 +547,8 @@ def test_polygon_change_to_single_support_keeps_the_zmp_inside():
 def test_failed_solve_holds_the_last_safe_reference_and_counts():
     poly = POLYGONS["double_rotated_20deg"]
     D = hip_roll_reference(0.12, duration_s=1.5)
-    good = ZmpCorrection(ZmpCorrectorConfig())
-    failing = ZmpCorrection(ZmpCorrectorConfig(solver="clarabel", solver_options={"max_iter": 1}))
+    good = ZmpCorrection(zmp_test_config())
+    failing = ZmpCorrection(zmp_test_config(solver="clarabel", solver_options={"max_iter": 1}))
     m = np.r_[0, 0, H_COM, 0, 0, 0]
     s = good.initial_state(D[0])
     for d in D[:200]:
@@ -572,7 +573,7 @@ def test_failed_solve_holds_the_last_safe_reference_and_counts():
                                  "measured_v_nan_measured_mode"])
 def test_bad_input_holds_and_counts_then_recovers(bad):
     poly = POLYGONS["double_aligned"]
-    cfg = ZmpCorrectorConfig(reference_source="measured" if "measured_mode" in bad
+    cfg = zmp_test_config(reference_source="measured" if "measured_mode" in bad
                              else "reference")
     corr = ZmpCorrection(cfg)
     D = hip_roll_reference(0.05, duration_s=1.0)
@@ -602,7 +603,7 @@ def test_bad_input_holds_and_counts_then_recovers(bad):
 
 
 def test_unused_measured_velocity_does_not_stop_the_reference_mode():
-    corr = ZmpCorrection(ZmpCorrectorConfig())
+    corr = ZmpCorrection(zmp_test_config())
     s = corr.initial_state([0.0, 0.0])
     s = corr.tick(s, [0.001, 0.0], np.r_[0, 0, H_COM, np.nan, np.nan, np.nan],
                   POLYGONS["double_aligned"])
@@ -624,10 +625,10 @@ def test_regularisation_towards_polygon_centre_biases_a_balanced_motion():
     """The original formulation (pull to the centre) does not pass a balanced
     motion through; ours does (tested above). Documented trade-off."""
     poly = POLYGONS["double_aligned"]
-    cfg = ZmpCorrectorConfig(regularisation_target="polygon_centre",
+    cfg = zmp_test_config(regularisation_target="polygon_centre",
                              regularisation_weights=[1e-2, 2e-2])
     D = _fit_inside(min_jerk_path(np.array([[0.0, 0.0], [0.03, 0.05]]), [1.0]), H_COM, poly,
-                    ZmpCorrectorConfig())
+                    zmp_test_config())
     _, out = run(cfg, D, poly)
     assert np.max(np.abs(stack(out, "p_WCoM") - D)) > 1e-4
 
@@ -642,8 +643,8 @@ def test_support_flicker_does_not_make_the_reference_run_away():
     D = np.zeros((1000, 2))
     polys = [two] * 100 + [one] * 120 + [two] * 780
     finals = {}
-    for reset_m in (ZmpCorrectorConfig().capture_reset_m, 1e9):
-        cfg = ZmpCorrectorConfig(capture_reset_m=reset_m)
+    for reset_m in (zmp_test_config().capture_reset_m, 1e9):
+        cfg = zmp_test_config(capture_reset_m=reset_m)
         corr = ZmpCorrection(cfg)
         s = corr.initial_state(D[0])
         C = []
@@ -651,8 +652,8 @@ def test_support_flicker_does_not_make_the_reference_run_away():
             s = corr.tick(s, d, np.r_[0, 0, H_COM, 0, 0, 0], poly)
             C.append(s.p_WCoM)
         finals[reset_m] = (np.array(C), s)
-    C, s = finals[ZmpCorrectorConfig().capture_reset_m]
-    P, Pc = shrunk(two, ZmpCorrectorConfig())
+    C, s = finals[zmp_test_config().capture_reset_m]
+    P, Pc = shrunk(two, zmp_test_config())
     assert s.capture_reset_count >= 1 and s.fallback_count == 0
     assert np.all(signed_distance(P, C) >= 0)
     assert np.linalg.norm(s.p_WCoM - D[-1]) < 1e-3 and np.linalg.norm(s.v_WCoM) < 1e-2

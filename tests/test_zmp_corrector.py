@@ -12,7 +12,7 @@ from icub_teleop.polygon import shrink, signed_distance
 from icub_teleop.zmp import ZmpCorrectorConfig
 from icub_teleop.zmp_corrector import ZmpCorrector
 
-from zmp_test_helpers import H_COM, POLYGONS, T, hip_roll_reference, min_jerk_path, run
+from zmp_test_helpers import zmp_test_config, H_COM, POLYGONS, T, hip_roll_reference, min_jerk_path, run
 
 
 def _diagram(corrector, desired_source, measured=(0.0, 0.0, H_COM, 0.0, 0.0, 0.0),
@@ -34,7 +34,7 @@ def _diagram(corrector, desired_source, measured=(0.0, 0.0, H_COM, 0.0, 0.0, 0.0
 
 
 def test_ports():
-    z = ZmpCorrector()
+    z = ZmpCorrector(zmp_test_config())
     assert [(z.get_input_port(i).get_name(), z.get_input_port(i).size())
             for i in range(2)] == [("p_WCoM_desired", 2), ("com_state_measured", 6)]
     assert z.get_input_port(2).get_name() == "support_polygon"
@@ -48,7 +48,7 @@ def test_ports():
 
 
 def test_ticks_once_per_period_and_eval_does_not_solve():
-    z = ZmpCorrector()
+    z = ZmpCorrector(zmp_test_config())
     _, sim, z, ctx = _diagram(z, ConstantVectorSource([0.01, 0.02]))
     assert z.num_solves == 0  # initialization sets the state, no QP
     np.testing.assert_array_equal(z.GetOutputPort("p_WCoM_corrected").Eval(ctx), [0.01, 0.02])
@@ -74,7 +74,7 @@ def test_balanced_trajectory_source_passes_through_at_the_tick_times():
                       t0=0.2, tail=0.2)
     t = T * np.arange(len(D))
     traj = PiecewisePolynomial.FirstOrderHold(t, D.T)
-    _, sim, z, ctx = _diagram(ZmpCorrector(), TrajectorySource(traj), polygon=poly)
+    _, sim, z, ctx = _diagram(ZmpCorrector(zmp_test_config()), TrajectorySource(traj), polygon=poly)
     for n in range(0, len(D) - 1, 7):
         sim.AdvanceTo(t[n] + 0.5 * T)  # after the tick at t[n]
         np.testing.assert_allclose(z.GetOutputPort("p_WCoM_corrected").Eval(ctx), D[n],
@@ -88,8 +88,8 @@ def test_unbalanced_sway_in_a_diagram_is_the_plain_tick_logic():
     D = hip_roll_reference(0.12, duration_s=2.0)
     t = T * np.arange(len(D))
     traj = PiecewisePolynomial.FirstOrderHold(t, D.T)
-    _, sim, z, ctx = _diagram(ZmpCorrector(), TrajectorySource(traj), polygon=poly)
-    _, ref = run(ZmpCorrectorConfig(), D, poly)
+    _, sim, z, ctx = _diagram(ZmpCorrector(zmp_test_config()), TrajectorySource(traj), polygon=poly)
+    _, ref = run(zmp_test_config(), D, poly)
     P = shrink(poly, 0.01)
     active = 0
     for n in range(0, len(D) - 1, 5):
@@ -124,7 +124,7 @@ def test_measured_mode_with_a_perfect_robot_equals_reference_mode():
     D = hip_roll_reference(0.12, duration_s=1.5)
     t = T * np.arange(len(D))
     b = DiagramBuilder()
-    z = b.AddSystem(ZmpCorrector(ZmpCorrectorConfig(reference_source="measured"),
+    z = b.AddSystem(ZmpCorrector(zmp_test_config(reference_source="measured"),
                                  default_polygon=poly))
     robot = b.AddSystem(_PerfectTracker())
     src = b.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(t, D.T)))
@@ -135,7 +135,7 @@ def test_measured_mode_with_a_perfect_robot_equals_reference_mode():
     sim = Simulator(b.Build())
     sim.Initialize()
     ctx = z.GetMyContextFromRoot(sim.get_context())
-    _, ref = run(ZmpCorrectorConfig(), D, poly)  # reference mode
+    _, ref = run(zmp_test_config(), D, poly)  # reference mode
     for n in range(0, len(D) - 1, 9):
         sim.AdvanceTo(t[n] + 0.5 * T)
         np.testing.assert_allclose(z.GetOutputPort("p_WCoM_corrected").Eval(ctx),
@@ -146,7 +146,7 @@ def test_measured_mode_with_a_perfect_robot_equals_reference_mode():
 def test_pass_through_in_a_diagram():
     D = hip_roll_reference(0.2, duration_s=1.0)  # far outside the feet
     t = T * np.arange(len(D))
-    _, sim, z, ctx = _diagram(ZmpCorrector(ZmpCorrectorConfig(enabled=False)),
+    _, sim, z, ctx = _diagram(ZmpCorrector(zmp_test_config(enabled=False)),
                               TrajectorySource(PiecewisePolynomial.FirstOrderHold(t, D.T)))
     for n in range(0, len(D) - 1, 11):
         sim.AdvanceTo(t[n] + 0.5 * T)
@@ -156,11 +156,11 @@ def test_pass_through_in_a_diagram():
 
 def test_unconnected_polygon_uses_the_default_or_holds():
     poly = POLYGONS["single_left"]
-    _, sim, z, ctx = _diagram(ZmpCorrector(default_polygon=poly),
+    _, sim, z, ctx = _diagram(ZmpCorrector(zmp_test_config(), default_polygon=poly),
                               ConstantVectorSource([0.0, 0.07]), polygon=None)
     sim.AdvanceTo(10 * T)
     assert z.GetOutputPort("status").Eval(ctx)[1] == 1.0 and z.num_solves == 10
-    _, sim, z, ctx = _diagram(ZmpCorrector(), ConstantVectorSource([0.0, 0.07]), polygon=None)
+    _, sim, z, ctx = _diagram(ZmpCorrector(zmp_test_config()), ConstantVectorSource([0.0, 0.07]), polygon=None)
     sim.AdvanceTo(10 * T)
     status = z.GetOutputPort("status").Eval(ctx)
     assert status[1] == 0.0 and status[2] == 10.0  # held and counted, no crash
@@ -168,7 +168,7 @@ def test_unconnected_polygon_uses_the_default_or_holds():
 
 
 def test_nan_desired_in_a_diagram_holds_and_counts():
-    _, sim, z, ctx = _diagram(ZmpCorrector(), ConstantVectorSource([np.nan, 0.0]),
+    _, sim, z, ctx = _diagram(ZmpCorrector(zmp_test_config()), ConstantVectorSource([np.nan, 0.0]),
                               measured=(0.01, -0.01, H_COM, 0.0, 0.0, 0.0))
     # initialised on the measured CoM, since the desired is not finite
     np.testing.assert_array_equal(z.GetOutputPort("p_WCoM_corrected").Eval(ctx), [0.01, -0.01])
@@ -179,7 +179,7 @@ def test_nan_desired_in_a_diagram_holds_and_counts():
 
 
 def test_wrong_polygon_type_is_a_clear_error():
-    _, sim, z, ctx = _diagram(ZmpCorrector(), ConstantVectorSource([0.0, 0.0]),
+    _, sim, z, ctx = _diagram(ZmpCorrector(zmp_test_config()), ConstantVectorSource([0.0, 0.0]),
                               polygon=np.zeros((4, 2)))
     with pytest.raises(TypeError, match="SupportPolygon"):
         sim.AdvanceTo(T)

@@ -153,3 +153,15 @@ def shrunk(poly: SupportPolygon, cfg: ZmpCorrectorConfig) -> tuple[SupportPolygo
         except DegeneratePolygonError:
             m /= 2
     return P, P
+
+
+def zmp_test_config(**kw):
+    """The corrector configuration these tests were designed around: a 2 cm
+    margin all round. (The shipped default, 4 cm fore-aft and 5.5 cm
+    sideways, is for the closed loop on iCub: it leaves no area of a single
+    6 cm wide sole, which several tests here use.)"""
+    from icub_teleop.zmp import ZmpCorrectorConfig
+
+    kw.setdefault("margin_m", 0.02)
+    kw.setdefault("margin_y_m", -1.0)
+    return ZmpCorrectorConfig(**kw)
