@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/icub-teleop run stand --duration 5
+	$(VENV)/bin/icub-teleop run squat
 
 test: $(STAMP)
 	$(VENV)/bin/pytest -q

@@ -138,6 +138,10 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
                                   period_s=src_cfg.period_s, host=host, port=port,
                                   character_id=src_cfg.character_id)
         source = builder.AddSystem(MvnSource(src_cfg))
+        import sys
+
+        print(f"live: listening for the MVN network stream on udp://{host}:"
+              f"{source.receiver.port}", file=sys.stderr, flush=True)
     else:
         motion = _shift_motion(motion, scenario.motion.hold_start_s)
         source = builder.AddSystem(MvnSource(src_cfg, motion))

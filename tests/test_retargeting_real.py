@@ -132,11 +132,20 @@ def assert_inside(r: Retargeter, targets: RobotTargets, p: np.ndarray) -> None:
     assert np.all(polygon.signed_distance(targets.support, p) >= margin - 1e-9)
 
 
+def _eq5_config() -> RetargetingConfig:
+    """A robot CoM margin under half a sole's width (2.7 cm), so that the
+    ends of the feet line are inside the safe polygon and eq. (5) is exact
+    all the way onto each foot (the default 4 cm clamps at o ~ 0.1 / 0.9)."""
+    cfg = RetargetingConfig()
+    cfg.com.robot_margin_m = 0.02
+    return cfg
+
+
 def test_nshift_moves_the_com_reference_towards_the_right_foot_inside_the_polygon(
         shared_data, robot):
     targets = robot[3]
     m = take(shared_data, "N-shift")
-    r, out = run(robot, m)
+    r, out = run(robot, m, _eq5_config())
     o_R, o_H = robot_offsets(targets, out["p_WCoM_desired"]), human_offsets(m)
     assert_inside(r, targets, out["p_WCoM_desired"])
     # eq. (5): the robot's offset along its feet line is the human's
@@ -154,7 +163,7 @@ def test_com_reference_goes_onto_one_foot_and_back(shared_data, robot, name, foo
     middle; N-oneFoot: onto the left foot, where the recording ends."""
     targets = robot[3]
     m = take(shared_data, name)
-    r, out = run(robot, m)
+    r, out = run(robot, m, _eq5_config())
     o_R = robot_offsets(targets, out["p_WCoM_desired"])
     assert_inside(r, targets, out["p_WCoM_desired"])
     assert o_R == pytest.approx(np.clip(human_offsets(m), 0, 1), abs=1e-9)
