@@ -79,6 +79,10 @@ class _Latched:
     index: int
     fresh: bool
 
+    def __deepcopy__(self, memo) -> "_Latched":
+        # immutable: Drake's per-update copy of the abstract state may share it
+        return self
+
 
 class MvnSource(LeafSystem):
     """Human motion source (see the module docstring).

@@ -76,6 +76,11 @@ class SupportPolygon:
     def num_edges(self) -> int:
         return int(self.b.shape[0])
 
+    def __deepcopy__(self, memo) -> "SupportPolygon":
+        """Immutable (read-only arrays): Drake deep-copies abstract state on
+        every unrestricted update, so a copy may share this one."""
+        return self
+
     def __repr__(self) -> str:
         return f"SupportPolygon(vertices={self.vertices.tolist()})"
 

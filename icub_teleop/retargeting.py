@@ -702,6 +702,11 @@ class RetargetingState:
     last_problem: str = ""
     last_key: Optional[tuple] = None
 
+    def __deepcopy__(self, memo) -> "RetargetingState":
+        """Immutable (never changed in place): Drake deep-copies abstract
+        state on every unrestricted update, so a copy may share this one."""
+        return self
+
 
 class Retargeter:
     """The pure retargeting step: `step(state, frame) -> state`.
