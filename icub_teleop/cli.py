@@ -70,6 +70,15 @@ def _add_plot(sub):
     p.set_defaults(func="icub_teleop.plots:cli_plot")
 
 
+def _add_compare(sub):
+    p = sub.add_parser("compare", help="run scenarios with and without the ZMP correction, "
+                                       "side by side (table and Fig. 5/6-style plots)")
+    p.add_argument("scenarios", nargs="*", help="default: squat hip_roll grasp fall_back")
+    p.add_argument("--out", default=None, help="folder (default logs/compare-<UTC>)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func="icub_teleop.compare:cli_compare")
+
+
 def _add_bench(sub):
     p = sub.add_parser("bench", help="run the benchmarks (writes a JSON report)")
     p.add_argument("--out", default=None, help="report path (default logs/bench-<UTC>.json)")
@@ -83,7 +92,8 @@ def make_parser() -> argparse.ArgumentParser:
         prog="icub-teleop",
         description="Whole-body retargeting of Xsens MVN motion onto iCub (Drake).")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_run, _add_stream, _add_synth, _add_diagram, _add_plot, _add_bench):
+    for add in (_add_run, _add_stream, _add_synth, _add_diagram, _add_plot, _add_compare,
+                _add_bench):
         add(sub)
     return parser
 

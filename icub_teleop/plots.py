@@ -164,7 +164,10 @@ def plot_contact_mode(signals, out: Path, title=""):
         ax.plot(tb, b[:, BAL["p_WZmp_lipm"]][:, k], lw=0.8, label="ZMP (LIPM)")
         if "support_polygon" in signals:
             V = signals["support_polygon"].T.reshape(len(_t(signals, "support_polygon")), -1, 2)
-            with np.errstate(invalid="ignore"):
+            import warnings
+
+            with warnings.catch_warnings():  # ticks without a polygon: NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
                 lo, hi = np.nanmin(V[:, :, k], axis=1), np.nanmax(V[:, :, k], axis=1)
             ax.fill_between(_t(signals, "support_polygon"), lo, hi, color="0.85",
                             label="polygon extent")
