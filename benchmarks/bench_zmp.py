@@ -99,7 +99,7 @@ def main() -> None:
 
     names = [n for n in SOLVERS if SOLVERS[n]().available() and SOLVERS[n]().enabled()]
     for name in names:
-        qp = ZmpQp(name, cfg.max_polygon_edges)
+        qp = ZmpQp(name, cfg.max_polygon_edges, skip_unconstrained=False)  # the solver, every tick
         times, err, fails, unpolished = [], 0.0, 0, 0
         for _ in range(args.repeat):
             for (Q, q, A, b, Ac, bc), x_ref in zip(probs, exact):

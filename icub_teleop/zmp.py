@@ -407,7 +407,8 @@ class ZmpQp:
     """
 
     def __init__(self, solver: str = "clarabel", max_edges: int = 16,
-                 solver_options: dict[str, Union[int, float, str]] | None = None) -> None:
+                 solver_options: dict[str, Union[int, float, str]] | None = None,
+                 skip_unconstrained: bool = True) -> None:
         if solver not in SOLVERS:
             raise ValueError(f"unknown ZMP QP solver {solver!r}; choose from {sorted(SOLVERS)}")
         self.max_edges = int(max_edges)
@@ -432,6 +433,9 @@ class ZmpQp:
         for key, value in (solver_options or {}).items():
             self.options.SetOption(sid, key, value)
         self.num_solves = 0
+        # a feasible unconstrained minimiser is returned without the solver
+        # (the polish would return exactly it); False: always run the solver
+        self.skip_unconstrained = bool(skip_unconstrained)
 
     def solve(self, Q: np.ndarray, q: np.ndarray, A_zmp: np.ndarray, b_zmp: np.ndarray,
               A_cap: np.ndarray | None = None, b_cap: np.ndarray | None = None) -> ZmpQpSolution:
@@ -450,9 +454,23 @@ class ZmpQp:
         if Kc:
             G[M:M + Kc] = A_cap
             h[M:M + Kc] = b_cap
+        self.num_solves += 1
+        rows = np.r_[np.arange(K), M + np.arange(Kc)]
+        Gr, hr = G[rows], h[rows]
+        if self.skip_unconstrained:
+            # Most ticks (a balanced motion passing through) no row binds: the
+            # unconstrained minimiser is feasible, and the exact polish below
+            # would return exactly it whatever the solver's point. Same test.
+            with np.errstate(all="ignore"):
+                try:
+                    x_unc = np.linalg.solve(Q, -q)
+                except np.linalg.LinAlgError:
+                    x_unc = None
+                if (x_unc is not None and np.all(np.isfinite(x_unc)) and np.all(
+                        Gr @ x_unc <= hr + 1e-12 * (1.0 + float(np.max(np.abs(hr)))))):
+                    return ZmpQpSolution(True, x_unc, False, False, "unconstrained", True)
         self.cost.evaluator().UpdateCoefficients(Q, q, 0.0, True)
         self.constraint.evaluator().UpdateCoefficients(G, self._lb, h)
-        self.num_solves += 1
         result = self.solver.Solve(self.prog, None, self.options)
         status = result.get_solution_result().name
         nan2 = np.full(2, np.nan)
@@ -461,8 +479,6 @@ class ZmpQp:
         x0 = np.asarray(result.GetSolution(self.p), dtype=float)
         if not np.all(np.isfinite(x0)):
             return ZmpQpSolution(False, nan2, False, False, status + "(non-finite)", False)
-        rows = np.r_[np.arange(K), M + np.arange(Kc)]
-        Gr, hr = G[rows], h[rows]
         # The (up to 6) rows within 1 mm of binding, or 10× the solver's worst
         # violation (first-order solvers are loose), are the active-set
         # candidates; the KKT check decides, so a loose tolerance is safe.
