@@ -72,6 +72,9 @@ class BalanceMonitor(LeafSystem):
         self._base = plant.GetBodyByName(icub.base_body_name, inst)
         self._foot_bodies = [s.body().index() for s in self._soles]
         self._alpha = 1.0 - np.exp(-2 * np.pi * config.lipm_zmp_filter_hz * config.period_s)
+        # the last feet polygon and its rounded corners (a pure cache by content)
+        self._feet_key: bytes = b""
+        self._feet_hull: Optional[polygon.SupportPolygon] = None
 
         nx = plant.num_multibody_states()
         self._state_in = self.DeclareVectorInputPort("plant_state", nx)
@@ -237,13 +240,18 @@ class BalanceMonitor(LeafSystem):
             feet = [k for k in range(2) if mask[4 * k:4 * k + 4].any()]
         feet_poly = None
         if feet:
-            try:
-                # rounded to 0.1 mm: the same polygon tick after tick while the
-                # feet stand still (consumers cache on its vertices)
-                feet_poly = polygon.convex_hull(
-                    np.round(np.vstack([p_WC_all[k][:, :2] for k in feet]), 4))
-            except polygon.DegeneratePolygonError:
-                feet_poly = None
+            # rounded to 0.1 mm: the same polygon tick after tick while the
+            # feet stand still (consumers cache on its vertices; so does this)
+            pts = np.round(np.vstack([p_WC_all[k][:, :2] for k in feet]), 4)
+            key = pts.tobytes()
+            if key == self._feet_key:
+                feet_poly = self._feet_hull
+            else:
+                try:
+                    feet_poly = polygon.convex_hull(pts)
+                except polygon.DegeneratePolygonError:
+                    feet_poly = None
+                self._feet_key, self._feet_hull = key, feet_poly
         state.get_mutable_abstract_state(self._feet_poly).set_value(feet_poly)
         state.get_mutable_discrete_state(self._mask).set_value(mask)
 
