@@ -63,3 +63,17 @@ def test_cli_run_writes_the_run_folder(tmp_path):
     for f in ("scenario.yaml", "summary.json", "signals.npz", "replay.html"):
         assert (out / f).is_file(), f
     assert "fell: False" in r.stdout
+
+
+def test_diagram_command_renders_the_teleop_diagram(tmp_path):
+    import shutil
+
+    if shutil.which("dot") is None:
+        pytest.skip("Graphviz `dot` not installed (.ci/run installs it)")
+    out = tmp_path / "teleop.svg"
+    r = _cli("diagram", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    svg = out.read_text()
+    for name in ("mvn_source", "retargeting_mapper", "zmp_corrector", "diff_ik_controller",
+                 "plant", "balance_monitor"):
+        assert name in svg, name
