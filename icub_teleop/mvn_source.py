@@ -4,6 +4,11 @@ Output ports
 - `human_frame` (abstract, HumanFrame): the latched sample. In live mode it
   is None until the first sample arrives (unless an `initial_frame` is given)
   and holds the last sample while the stream is stale.
+- `human_frames` (abstract, tuple of HumanFrame): every sample delivered
+  since the previous latch, oldest first (often one, none when nothing new
+  came, several when the stream runs faster than the latch or arrives in a
+  burst), so that a consumer checks each sample against the one before it
+  and skips none. The mapper reads this port.
 - `status` (vector, 3): [sample_age_s, fresh (1/0), sample_index].
   sample_age_s [s] is the age of the latched sample when it was latched
   (+inf before any sample); fresh is 1 when that age is at most
@@ -18,6 +23,9 @@ Modes
 - replay: simulation time t plays the motion from its first sample, with a
   zero-order hold: frame_at(t_0 + t). The age is t_0 + t minus the sample's
   time stamp, so the source goes stale `timeout_s` after the recording ends.
+  The motion may be a `motion.faults.FaultyMotion` (`--fault`): its lost and
+  dropped samples are never delivered (the source holds and goes stale), the
+  others come out with their injected data faults.
 - live: wraps an MvnReceiver and latches its latest sample. The age is
   wall-clock based (time.monotonic() - arrival time), so the simulator MUST
   be paced at real time (`Simulator.set_target_realtime_rate(1)`) in live
@@ -78,6 +86,8 @@ class _Latched:
     age_s: float
     index: int
     fresh: bool
+    frames: tuple = ()  # the samples new at this latch, oldest first
+    cursor: int = -1  # replay: last motion index delivered; live: receiver sequence
 
     def __deepcopy__(self, memo) -> "_Latched":
         # immutable: Drake's per-update copy of the abstract state may share it
@@ -115,12 +125,16 @@ class MvnSource(LeafSystem):
                 self._receiver = MvnReceiver(config.host, config.port, config.character_id)
                 self._owns_receiver = True
                 self._receiver.start()
-        self._initial = _Latched(initial_frame, math.inf, -1, False)
+        self._initial = _Latched(initial_frame, math.inf, -1, False,
+                                 cursor=-1 if config.mode == "replay" else 0)
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(self._initial))
         ticket = {self.abstract_state_ticket(self._state_index)}
         self.DeclareAbstractOutputPort(
             "human_frame", lambda: AbstractValue.Make(initial_frame),
             self._calc_frame, prerequisites_of_calc=ticket)
+        self.DeclareAbstractOutputPort(
+            "human_frames", lambda: AbstractValue.Make(()),
+            self._calc_frames, prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("status", STATUS_SIZE, self._calc_status,
                                      prerequisites_of_calc=ticket)
         self.DeclareInitializationUnrestrictedUpdateEvent(self._latch)
@@ -137,29 +151,41 @@ class MvnSource(LeafSystem):
             self._receiver.stop()
 
     # -- the latch
-    def _sample(self, t: float) -> "_Latched":
+    def _sample(self, t: float, previous: "_Latched") -> "_Latched":
         timeout = self.config.timeout_s
         if self._motion is not None and self.config.mode == "replay":
             m = self._motion
             tm = float(m.t[0]) + t
             i = m.index_at(tm)
             age = max(0.0, tm - float(m.t[i]))
-            return _Latched(m.frame(i), age, i, age <= timeout)
+            if i == previous.index and previous.frame is not None:
+                return _Latched(previous.frame, age, i, age <= timeout, (), previous.cursor)
+            delivered = getattr(m, "delivered", None)  # a FaultyMotion's
+            new = [k for k in range(previous.cursor + 1, i + 1)
+                   if delivered is None or delivered[k]]
+            frames = tuple(m.frame(k) for k in new)
+            frame = frames[-1] if new and new[-1] == i else m.frame(i)
+            return _Latched(frame, age, i, age <= timeout, frames, max(i, previous.cursor))
+        new, cursor = self._receiver.samples_after(previous.cursor)
         sample = self._receiver.latest()
         if sample is None:
             return self._initial
         age = time.monotonic() - sample.arrival_time
-        return _Latched(sample.frame, age, sample.sample_counter, age <= timeout)
+        return _Latched(sample.frame, age, sample.sample_counter, age <= timeout,
+                        tuple(s.frame for s in new), cursor)
 
     def _latch(self, context: Context, state: State) -> None:
         state.get_mutable_abstract_state(self._state_index).set_value(
-            self._sample(context.get_time()))
+            self._sample(context.get_time(), self._latched(context)))
 
     def _latched(self, context: Context) -> "_Latched":
         return context.get_abstract_state(self._state_index).get_value()
 
     def _calc_frame(self, context: Context, output: AbstractValue) -> None:
         output.set_value(self._latched(context).frame)
+
+    def _calc_frames(self, context: Context, output: AbstractValue) -> None:
+        output.set_value(self._latched(context).frames)
 
     def _calc_status(self, context: Context, output: BasicVector) -> None:
         s = self._latched(context)

@@ -51,9 +51,21 @@ flags when it has them, else from each foot's height above the lower foot
 (relative to the start frame) and speed, with hysteresis and a minimum dwell.
 Only an output for now (the stack acts in double support).
 
-Bad frames (non-finite values, non-unit pelvis quaternion, joint angles
-outside (-pi, pi], coincident feet, absurd positions, wrong shapes) are
-rejected and counted; the last good output is held.
+Bad frames are rejected, counted per reason (REJECTION_REASONS) and the
+last good output is held: wrong shapes, non-finite values, joint angles
+outside (-pi, pi], a quaternion far from unit, a segment or the CoM metres
+from the pelvis, coincident feet, and samples physically impossible after
+the last good one (a joint angle or a segment position that moved more than
+`SampleChecks` allows per sample, scaled by the sample interval). A live
+start (no calibration) is taken only from a sample the next one agrees with.
+
+Interrupted input (`ReferenceSmoother`, run by the mapper every tick): when
+no new good sample came for `rate_hold_s` (or `hold_after_frames` sample
+intervals of a slow source), the references hold: q_desired coasts to rest
+with its rate ramped smoothly to zero over `rate_decay_s`, CoM and base hold.
+When good samples return (or after rejected ones), the references blend from
+that held trajectory to the live ones over `blend_s` (quintic weight: no jump
+in position or velocity).
 """
 
 import dataclasses
@@ -68,9 +80,11 @@ from pydrake.common.yaml import yaml_load_typed
 from . import polygon
 from .motion.model import (
     JOINT_INDEX as MVN_JOINT_INDEX,
+    JOINT_NAMES as MVN_JOINT_NAMES,
     NUM_JOINTS as MVN_NUM_JOINTS,
     NUM_SEGMENTS as MVN_NUM_SEGMENTS,
     SEGMENT_INDEX,
+    SEGMENT_NAMES as MVN_SEGMENT_NAMES,
     HumanFrame,
     HumanMotion,
 )
@@ -252,6 +266,34 @@ class ContactConfig:
 
 
 @dataclass
+class SampleChecks:
+    """What a sample may not do (it is rejected and counted, issue 9).
+
+    max_joint_step_deg: change of any MVN joint angle component per sample
+      at reference_rate_hz [deg], scaled by the sample interval (default
+      30 deg per 1/240 s = 7200 deg/s, far beyond any human joint; the
+      recordings in shared/data stay under 6 deg).
+    max_position_step_m: the same for any segment position [m] (0.1 m per
+      1/240 s = 24 m/s).
+    reference_rate_hz: the rate these per-sample bounds are given at [Hz];
+      an interval shorter than 1 / reference_rate_hz counts as one such
+      sample (time-code rounding).
+    max_quaternion_norm_error: | |q| - 1 | allowed on any segment.
+    max_segment_distance_m: any segment origin or the CoM this far from the
+      pelvis [m] is a corrupt sample (a raised hand is ~1.3 m from it).
+    confirm_start: a start taken from the stream (no calibration) needs the
+      next sample to pass the step checks against it.
+    """
+
+    max_joint_step_deg: float = 30.0
+    max_position_step_m: float = 0.1
+    reference_rate_hz: float = 240.0
+    max_quaternion_norm_error: float = 0.01
+    max_segment_distance_m: float = 2.0
+    confirm_start: bool = True
+
+
+@dataclass
 class RetargetingConfig:
     """RetargetingMapper settings (yaml_load_typed).
 
@@ -266,18 +308,31 @@ class RetargetingConfig:
       map's `stack: false`).
     max_position_m: frames with a segment or CoM farther than this from the
       world origin are rejected [m].
+    rate_hold_s, hold_after_frames: no new good sample for the longer of
+      rate_hold_s [s] and hold_after_frames sample intervals (estimated from
+      the samples): the input counts as interrupted and the references hold.
+    rate_decay_s: q_desired_rate then ramps smoothly to zero over this [s]
+      (q_desired coasts to rest with it); 0: at once (a velocity step).
+    blend_s: when good samples return after an interruption or rejected
+      samples, the references blend from the held ones to the live ones over
+      this [s]; 0: they jump.
+    checks: SampleChecks.
     """
 
     human_start: str = "calibration"
     period_s: float = 0.004
     rate_max_gap_s: float = 0.05  # q_desired_rate only across frames this close [s]
-    rate_hold_s: float = 0.03  # no new frame for this long: q_desired_rate = 0 [s]
+    rate_hold_s: float = 0.03  # no new good sample for this long: hold [s]
+    hold_after_frames: float = 2.5  # ... or this many sample intervals [-]
+    rate_decay_s: float = 0.1  # [s]
+    blend_s: float = 0.5  # [s]
     joint_map: str = ""
     groups: list[str] = field(default_factory=lambda: list(GROUPS))
     max_position_m: float = 1000.0
     com: ComConfig = field(default_factory=ComConfig)
     base: BaseConfig = field(default_factory=BaseConfig)
     contact: ContactConfig = field(default_factory=ContactConfig)
+    checks: SampleChecks = field(default_factory=SampleChecks)
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad field."""
@@ -293,6 +348,17 @@ class RetargetingConfig:
             bad(f"unknown groups {unknown}; valid: {list(GROUPS)}")
         if not self.max_position_m > 0:
             bad("max_position_m must be > 0")
+        for name in ("rate_max_gap_s", "rate_hold_s", "hold_after_frames", "rate_decay_s",
+                     "blend_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                bad(f"{name} must be >= 0, got {v}")
+        k = self.checks
+        for name in ("max_joint_step_deg", "max_position_step_m", "reference_rate_hz",
+                     "max_quaternion_norm_error", "max_segment_distance_m"):
+            v = getattr(k, name)
+            if not (math.isfinite(v) and v > 0):
+                bad(f"checks.{name} must be > 0, got {v}")
         c = self.com
         if not (c.human_heel_back_m + c.human_toe_front_m > 0):
             bad("com: the human back/forward range must have a positive length")
@@ -563,37 +629,114 @@ class HumanStart:
         return self.pelvis_z - self.ground_z
 
 
-def frame_problem(frame, max_position_m: float = 1000.0) -> str:
-    """'' if the frame can be retargeted, else why not."""
+# Why a sample is rejected: the mapper counts each (its `rejections` port).
+REJECTION_REASONS = (
+    "not_a_frame",        # not a HumanFrame / fields not numeric
+    "bad_shape",          # arrays of the wrong shapes
+    "non_finite",         # NaN or inf anywhere
+    "angle_range",        # a joint angle outside (-pi, pi]
+    "quaternion_norm",    # a segment quaternion far from unit
+    "position_range",     # a segment or the CoM beyond max_position_m of the origin
+    "segment_far",        # a segment or the CoM metres from the pelvis
+    "feet_coincide",      # the two feet at one point
+    "joint_jump",         # a joint angle moved more than possible since the last good sample
+    "position_jump",      # a segment moved more than possible since the last good sample
+    "start_unconfirmed",  # a live start candidate the next sample disagreed with
+    "bad_start",          # cannot start from this sample (e.g. implausible pelvis height)
+    "mapping_failed",     # the mapping raised or gave non-finite references
+)
+REJECTION_INDEX = {r: i for i, r in enumerate(REJECTION_REASONS)}
+
+
+def sample_problem(frame, max_position_m: float = 1000.0,
+                   checks: Optional[SampleChecks] = None) -> tuple[str, str]:
+    """("", "") if the frame can be retargeted, else (reason, message), the
+    reason one of REJECTION_REASONS. Without `checks` only the pelvis
+    quaternion is checked for unit norm and no segment-distance check is made."""
     if not isinstance(frame, HumanFrame):
-        return f"not a HumanFrame ({type(frame).__name__})"
+        return "not_a_frame", f"not a HumanFrame ({type(frame).__name__})"
     try:
         ja = np.asarray(frame.joint_angles, dtype=float)
         p = np.asarray(frame.p_WS, dtype=float)
         q = np.asarray(frame.quat_WS, dtype=float)
         c = np.asarray(frame.p_WCoM, dtype=float)
         t = float(frame.t)
-    except (TypeError, ValueError):
-        return "fields are not numeric arrays"
+    except (TypeError, ValueError, OverflowError):
+        return "not_a_frame", "fields are not numeric arrays"
     if ja.shape != (MVN_NUM_JOINTS, 3) or p.shape != (MVN_NUM_SEGMENTS, 3) \
             or q.shape != (MVN_NUM_SEGMENTS, 4) or c.shape != (3,):
-        return "fields have wrong shapes"
-    if not (math.isfinite(t) and np.all(np.isfinite(ja)) and np.all(np.isfinite(p))
-            and np.all(np.isfinite(q)) and np.all(np.isfinite(c))):
-        return "non-finite value"
-    if np.any(np.abs(ja) > _MAX_ABS_ANGLE):
-        return "joint angle outside (-pi, pi]"
-    if np.any(np.abs(p) > max_position_m) or np.any(np.abs(c) > max_position_m):
-        return f"position farther than {max_position_m} m"
-    if abs(np.linalg.norm(q[_PELVIS]) - 1.0) > _QUAT_NORM_TOL:
-        return "pelvis quaternion is not unit"
-    feet = foot_points(p)
-    if np.linalg.norm(feet[1, :2] - feet[0, :2]) < _MIN_FOOT_SEPARATION_M:
-        return "feet coincide"
+        return "bad_shape", "fields have wrong shapes"
     fc = frame.foot_contacts
     if fc is not None and np.shape(fc) != (4,):
-        return "foot_contacts has a wrong shape"
-    return ""
+        return "bad_shape", "foot_contacts has a wrong shape"
+    if not (math.isfinite(t) and np.all(np.isfinite(ja)) and np.all(np.isfinite(p))
+            and np.all(np.isfinite(q)) and np.all(np.isfinite(c))):
+        return "non_finite", "non-finite value"
+    if np.any(np.abs(ja) > _MAX_ABS_ANGLE):
+        return "angle_range", "joint angle outside (-pi, pi]"
+    if checks is None:
+        if abs(np.linalg.norm(q[_PELVIS]) - 1.0) > _QUAT_NORM_TOL:
+            return "quaternion_norm", "pelvis quaternion is not unit"
+    else:
+        err = np.abs(np.linalg.norm(q, axis=1) - 1.0)
+        if np.any(err > checks.max_quaternion_norm_error):
+            k = int(np.argmax(err))
+            return "quaternion_norm", (f"{MVN_SEGMENT_NAMES[k]} quaternion norm"
+                                       f" {np.linalg.norm(q[k]):.3g} is not unit")
+    if np.any(np.abs(p) > max_position_m) or np.any(np.abs(c) > max_position_m):
+        return "position_range", f"position farther than {max_position_m} m"
+    if checks is not None:
+        d = np.linalg.norm(np.vstack([p, c]) - p[_PELVIS], axis=1)
+        if np.any(d > checks.max_segment_distance_m):
+            k = int(np.argmax(d))
+            name = MVN_SEGMENT_NAMES[k] if k < MVN_NUM_SEGMENTS else "CoM"
+            return "segment_far", f"{name} is {d[k]:.2f} m from the pelvis"
+    feet = foot_points(p)
+    if np.linalg.norm(feet[1, :2] - feet[0, :2]) < _MIN_FOOT_SEPARATION_M:
+        return "feet_coincide", "feet coincide"
+    return "", ""
+
+
+def frame_problem(frame, max_position_m: float = 1000.0) -> str:
+    """'' if the frame can be retargeted, else why not (sample_problem's
+    message, without the SampleChecks)."""
+    return sample_problem(frame, max_position_m)[1]
+
+
+def sample_interval(t: float, t_prev: float, now: Optional[float], now_prev: float,
+                    checks: SampleChecks) -> float:
+    """Interval [s] between a sample at t and the previous good one at t_prev
+    (their time stamps; when these do not advance, e.g. a sender restarted
+    its time code, the mapper's times now, now_prev), at least one sample
+    at checks.reference_rate_hz."""
+    dt = t - t_prev
+    if not (math.isfinite(dt) and dt > 0.0):
+        dt = (now - now_prev) if now is not None else math.nan
+    if not (math.isfinite(dt) and dt > 0.0):
+        dt = 0.0
+    return max(dt, 1.0 / checks.reference_rate_hz)
+
+
+def step_problem(ja: np.ndarray, p_WS: np.ndarray, ja_prev: np.ndarray,
+                 p_prev: np.ndarray, dt: float, checks: SampleChecks) -> tuple[str, str]:
+    """("", "") or (reason, message) when a sample moved more than possible
+    in dt [s] since the previous good one: joint angles (22, 3) [rad]
+    (wrapped differences), segment positions (23, 3) [m]."""
+    n = dt * checks.reference_rate_hz  # in reference samples
+    dq = np.abs(wrap_angle(np.asarray(ja, dtype=float) - ja_prev))
+    lim = math.radians(checks.max_joint_step_deg) * n
+    if np.any(dq > lim):
+        j, a = np.unravel_index(int(np.argmax(dq)), dq.shape)
+        return "joint_jump", (f"{MVN_JOINT_NAMES[j]}.{'xyz'[a]} moved"
+                              f" {math.degrees(dq[j, a]):.1f} deg in {dt * 1e3:.1f} ms"
+                              f" (at most {math.degrees(lim):.1f})")
+    dp = np.linalg.norm(np.asarray(p_WS, dtype=float) - p_prev, axis=1)
+    lim = checks.max_position_step_m * n
+    if np.any(dp > lim):
+        k = int(np.argmax(dp))
+        return "position_jump", (f"{MVN_SEGMENT_NAMES[k]} moved {dp[k]:.3f} m in"
+                                 f" {dt * 1e3:.1f} ms (at most {lim:.3f})")
+    return "", ""
 
 
 # ---------------------------------------------------------------------------
@@ -691,6 +834,12 @@ class RetargetingState:
     frames_mapped / frames_rejected: counters. last_problem: why the last
     rejected frame was rejected. last_key: (t, index) of the last processed
     frame (a frame seen again is not processed twice).
+    rejections: (len(REJECTION_REASONS),) rejected frames per reason.
+    last_good: the last mapped frame (the step checks' reference), with
+      good_now: the mapper's time [s] when it was mapped.
+    candidate: a live start waiting for the next sample to confirm it.
+    rejected_since_good: frames rejected since the last mapped one.
+    frame_interval_s: estimate of the source's sample interval [s].
     """
 
     start: Optional[HumanStart]
@@ -701,6 +850,17 @@ class RetargetingState:
     frames_rejected: int = 0
     last_problem: str = ""
     last_key: Optional[tuple] = None
+    rejections: np.ndarray = field(
+        default_factory=lambda: np.zeros(len(REJECTION_REASONS), dtype=np.int64))
+    last_good: Optional[HumanFrame] = None
+    good_now: float = math.nan
+    candidate: Optional[HumanFrame] = None
+    rejected_since_good: int = 0
+    frame_interval_s: float = math.nan
+
+    def rejections_by_reason(self) -> dict[str, int]:
+        """{reason: count} of the reasons that occurred."""
+        return {r: int(n) for r, n in zip(REJECTION_REASONS, self.rejections) if n}
 
     def __deepcopy__(self, memo) -> "RetargetingState":
         """Immutable (never changed in place): Drake deep-copies abstract
@@ -772,37 +932,66 @@ class Retargeter:
         return s * c.human_heel_back_m + start.foot_ahead_m, s * c.human_toe_front_m - start.foot_ahead_m
 
     # -- the step --------------------------------------------------------
-    def step(self, state: RetargetingState, frame) -> RetargetingState:
+    def step(self, state: RetargetingState, frame, now: Optional[float] = None
+             ) -> RetargetingState:
         """Map one frame; a repeated frame is ignored, a bad one rejected
-        (state.frames_rejected + 1, outputs held). Never raises on data."""
+        (frames_rejected + 1, its reason counted, outputs held). now: the
+        caller's clock [s] (the mapper's simulation time), used when the
+        frames' time stamps do not advance. Never raises on data."""
         if frame is None:
             return state
         key = _frame_key(frame)
         if key is not None and key == state.last_key:
             return state
         seen = dict(last_key=key)
-        problem = frame_problem(frame, self.config.max_position_m)
+        checks = self.config.checks
+        reason, problem = sample_problem(frame, self.config.max_position_m, checks)
+        reference = state.last_good if state.last_good is not None else state.candidate
+        if not reason and reference is not None:
+            ref_now = state.good_now if state.last_good is not None else math.nan
+            dt = sample_interval(float(frame.t), float(reference.t), now, ref_now, checks)
+            reason, problem = step_problem(frame.joint_angles, frame.p_WS,
+                                           reference.joint_angles, reference.p_WS, dt, checks)
+            if reason and state.last_good is None:  # the candidate was the odd one
+                return self._reject(dataclasses.replace(state, candidate=frame, **seen),
+                                    "start_unconfirmed", f"live start not confirmed: {problem}")
         start = state.start
-        if not problem and start is None:
+        if not reason and start is None:
+            if checks.confirm_start and state.candidate is None:
+                return dataclasses.replace(state, candidate=frame, **seen)
             try:
-                start = HumanStart.from_frame(frame, source="first received frame")
+                start = HumanStart.from_frame(state.candidate or frame,
+                                              source="first received frame")
             except ValueError as e:
-                problem = str(e)
-        if not problem:
+                reason, problem = "bad_start", str(e)
+        if not reason:
             try:
                 with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
                     out, clamped, contact = self._map(start, state, frame)
                 if not _finite_output(out):
-                    problem = "non-finite result"
+                    reason, problem = "mapping_failed", "non-finite result"
             except (ValueError, ArithmeticError, np.linalg.LinAlgError) as e:
-                problem = f"mapping failed: {e}"
-        if problem:
-            return dataclasses.replace(state, frames_rejected=state.frames_rejected + 1,
-                                       last_problem=problem, **seen)
+                reason, problem = "mapping_failed", f"mapping failed: {e}"
+        if reason:
+            return self._reject(dataclasses.replace(state, **seen), reason, problem)
+        interval = state.frame_interval_s
+        if state.last_good is not None and state.rejected_since_good == 0:
+            dt = float(frame.t) - float(state.last_good.t)
+            if 0.0 < dt <= self.config.rate_max_gap_s:  # consecutive samples only
+                interval = dt if not math.isfinite(interval) else 0.9 * interval + 0.1 * dt
         return dataclasses.replace(
             state, start=start, output=out, contact=contact,
             clamp_counts=state.clamp_counts + clamped, frames_mapped=state.frames_mapped + 1,
-            **seen)
+            last_good=frame, good_now=math.nan if now is None else float(now), candidate=None,
+            rejected_since_good=0, frame_interval_s=interval, **seen)
+
+    @staticmethod
+    def _reject(state: RetargetingState, reason: str, problem: str) -> RetargetingState:
+        counts = state.rejections.copy()
+        counts[REJECTION_INDEX[reason]] += 1
+        return dataclasses.replace(state, frames_rejected=state.frames_rejected + 1,
+                                   last_problem=f"{reason}: {problem}", rejections=counts,
+                                   rejected_since_good=state.rejected_since_good + 1)
 
     def _map(self, start: HumanStart, state: RetargetingState, frame: HumanFrame):
         cfg, r = self.config, self.robot
@@ -857,17 +1046,168 @@ class Retargeter:
         contact = update_contact(state.contact, cfg.contact, float(frame.t), feet, lift,
                                  frame.foot_contacts)
         # q_desired_rate: the finite difference over the frames' own time
-        # stamps (zero on the first frame, after a gap, or a clamped joint)
+        # stamps since the last mapped frame (zero on the first frame and
+        # after a gap; kept when the time stamps restart, e.g. the sender did)
         rate = np.zeros_like(q_c)
-        prev_t = None if state.last_key is None else float(state.last_key[0])
-        dt = None if prev_t is None else float(frame.t) - prev_t
-        if state.frames_mapped > 0 and dt is not None and 0.0 < dt <= cfg.rate_max_gap_s:
-            rate = (q_c - state.output.q_desired) / dt
+        prev = state.last_good
+        dt = None if prev is None else float(frame.t) - float(prev.t)
+        if state.frames_mapped > 0 and dt is not None:
+            if 0.0 < dt <= cfg.rate_max_gap_s:
+                rate = (q_c - state.output.q_desired) / dt
+            elif dt <= 0.0:
+                rate = state.output.q_desired_rate
         out = RetargetingOutput(
             q_desired=q_c, p_WCoM_desired=np.asarray(p_com, dtype=float), base_ref=base_ref,
             contact_mode=int(contact.mode), human_q=ja.reshape(-1).copy(), o=float(o_c),
             o_orthogonal=float(o2), base_rpy_delta=rpy, q_desired_rate=rate)
         return out, clamped, contact
+
+
+# ---------------------------------------------------------------------------
+# Interrupted input: hold, coast to rest, blend back in
+# ---------------------------------------------------------------------------
+def smootherstep(s: float) -> float:
+    """Quintic 0 -> 1 on [0, 1] (zero slope and curvature at both ends)."""
+    s = min(max(s, 0.0), 1.0)
+    return s * s * s * (s * (6.0 * s - 15.0) + 10.0)
+
+
+def smootherstep_slope(s: float) -> float:
+    """d smootherstep / ds."""
+    if not 0.0 < s < 1.0:
+        return 0.0
+    return 30.0 * s * s * (1.0 - s) * (1.0 - s)
+
+
+def coast(tau: float, decay_s: float) -> tuple[float, float]:
+    """(distance per unit initial speed [s], speed gain [-]) after tau [s] of
+    a coast whose speed ramps 1 -> 0 as 1 - smootherstep(tau / decay_s)."""
+    if tau <= 0.0:
+        return 0.0, 1.0
+    if decay_s <= 0.0:
+        return 0.0, 0.0
+    s = min(tau / decay_s, 1.0)
+    integral_S = s ** 6 - 3.0 * s ** 5 + 2.5 * s ** 4  # int_0^s smootherstep
+    return decay_s * (s - integral_S), 1.0 - smootherstep(s)
+
+
+TRACK, HOLD, BLEND, WAIT = 0, 1, 2, 3  # ReferenceSmoother modes
+SMOOTHER_MODE_NAMES = ("track", "hold", "blend", "wait")
+
+
+@dataclass(frozen=True)
+class CommandedReferences:
+    """What the mapper sends on: q_desired (32,) [rad], q_desired_rate (32,)
+    [rad/s], p_WCoM_desired (2,) [m], base_ref (4,) [m, rad]."""
+
+    q_desired: np.ndarray
+    q_desired_rate: np.ndarray
+    p_WCoM_desired: np.ndarray
+    base_ref: np.ndarray
+
+    @staticmethod
+    def of(out: RetargetingOutput) -> "CommandedReferences":
+        return CommandedReferences(out.q_desired, out.q_desired_rate, out.p_WCoM_desired,
+                                   out.base_ref)
+
+
+@dataclass(frozen=True)
+class SmootherState:
+    """ReferenceSmoother memory (immutable).
+
+    refs: the references sent at the last tick. mode: TRACK, HOLD, BLEND or
+    WAIT (no good sample yet). The held trajectory (HOLD, and the start of a
+    BLEND): q_desired = q0 + v0 * coast(t - t_coast) (clamped to the range),
+    CoM com0 and base base0. t_blend: start of the blend [s]. holds, blends:
+    interruptions and blends so far. weight: the held trajectory's weight in
+    the last output (1 holding, 1 -> 0 blending, 0 tracking).
+    """
+
+    refs: CommandedReferences
+    mode: int = WAIT
+    q0: Optional[np.ndarray] = None
+    v0: Optional[np.ndarray] = None
+    com0: Optional[np.ndarray] = None
+    base0: Optional[np.ndarray] = None
+    t_coast: float = 0.0
+    t_blend: float = 0.0
+    holds: int = 0
+    blends: int = 0
+    weight: float = 1.0
+
+    def __deepcopy__(self, memo) -> "SmootherState":
+        return self  # immutable (see RetargetingState)
+
+
+class ReferenceSmoother:
+    """The references the mapper sends, made smooth across interrupted input
+    (see the module docstring): `tick(state, now, target, since_good_s,
+    hold_after_s, resumed)` once per mapper tick.
+
+    q_lower, q_upper: (32,) commanded range [rad]; decay_s: rate ramp-down
+    [s]; blend_s: blend-in time [s].
+    """
+
+    def __init__(self, q_lower: np.ndarray, q_upper: np.ndarray, decay_s: float,
+                 blend_s: float) -> None:
+        self.q_lower, self.q_upper = np.asarray(q_lower), np.asarray(q_upper)
+        self.decay_s, self.blend_s = float(decay_s), float(blend_s)
+
+    def initial_state(self, out: RetargetingOutput) -> SmootherState:
+        return SmootherState(CommandedReferences.of(out))
+
+    def _held(self, st: SmootherState, now: float) -> CommandedReferences:
+        d, g = coast(now - st.t_coast, self.decay_s)
+        q = st.q0 + d * st.v0
+        qc = np.clip(q, self.q_lower, self.q_upper)
+        v = np.where(qc == q, g * st.v0, 0.0)
+        return CommandedReferences(qc, v, st.com0, st.base0)
+
+    @staticmethod
+    def _hold_from(st: SmootherState, refs: CommandedReferences, now: float,
+                   **changes) -> SmootherState:
+        return dataclasses.replace(st, q0=refs.q_desired, v0=refs.q_desired_rate,
+                                   com0=refs.p_WCoM_desired, base0=refs.base_ref,
+                                   t_coast=now, **changes)
+
+    def tick(self, st: SmootherState, now: float, target: RetargetingOutput,
+             since_good_s: float, hold_after_s: float, resumed: bool) -> SmootherState:
+        """One tick at time now [s]. target: the retargeter's latest output;
+        since_good_s: time since the last good sample [s] (inf: none yet);
+        resumed: a good sample came after rejected ones this tick."""
+        interrupted = since_good_s > hold_after_s
+        mode = st.mode
+        if mode == WAIT:
+            if interrupted:
+                return st
+            return dataclasses.replace(st, refs=CommandedReferences.of(target), mode=TRACK,
+                                       weight=0.0)
+        if interrupted:
+            if mode != HOLD:  # from the references sent last
+                st = self._hold_from(st, st.refs, now, mode=HOLD, holds=st.holds + 1)
+            return dataclasses.replace(st, refs=self._held(st, now), weight=1.0)
+        if mode == HOLD:  # good samples again: blend from the held trajectory
+            st = dataclasses.replace(st, mode=BLEND, t_blend=now, blends=st.blends + 1)
+        elif resumed:  # after rejected samples: blend from where the references are
+            st = self._hold_from(st, st.refs, now, mode=BLEND, t_blend=now,
+                                 blends=st.blends + 1)
+        if st.mode == BLEND:
+            s = (now - st.t_blend) / self.blend_s if self.blend_s > 0 else 1.0
+            if s < 1.0:
+                h = self._held(st, now)
+                w = 1.0 - smootherstep(s)
+                dw = -smootherstep_slope(s) / self.blend_s
+                x = CommandedReferences.of(target)
+                q = w * h.q_desired + (1.0 - w) * x.q_desired
+                v = (w * h.q_desired_rate + (1.0 - w) * x.q_desired_rate
+                     + dw * (h.q_desired - x.q_desired))
+                refs = CommandedReferences(
+                    np.clip(q, self.q_lower, self.q_upper), v,
+                    w * h.p_WCoM_desired + (1.0 - w) * x.p_WCoM_desired,
+                    w * h.base_ref + (1.0 - w) * x.base_ref)
+                return dataclasses.replace(st, refs=refs, weight=w)
+            st = dataclasses.replace(st, mode=TRACK)
+        return dataclasses.replace(st, refs=CommandedReferences.of(target), weight=0.0)
 
 
 def _frame_key(frame) -> Optional[tuple]:
@@ -905,6 +1245,9 @@ __all__ = [
     "BaseConfig", "ComConfig", "ContactConfig", "ContactState", "HumanStart",
     "JointMap", "JointMapConfig", "JointMapEntry", "JointMapError", "JointSource",
     "RetargetingConfig", "RetargetingOutput", "RetargetingState", "Retargeter",
+    "CommandedReferences", "ReferenceSmoother", "SampleChecks", "SmootherState",
+    "REJECTION_REASONS", "SMOOTHER_MODE_NAMES", "coast", "sample_interval", "sample_problem",
+    "smootherstep", "smootherstep_slope", "step_problem", "HOLD", "BLEND", "TRACK", "WAIT",
     "RobotTargets", "com_offset", "com_orthogonal_displacement", "foot_points",
     "forward_normal", "frame_problem", "line_extent_in_polygon", "load_joint_map",
     "load_retargeting_config", "map_orthogonal_displacement",

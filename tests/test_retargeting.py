@@ -28,7 +28,7 @@ from icub_teleop.mvn_source import MvnSource, MvnSourceConfig
 from icub_teleop.retargeting import (
     ComConfig,
     DOUBLE_SUPPORT, LEFT_SUPPORT, RIGHT_SUPPORT, ContactConfig, ContactState, HumanStart,
-    JointMapError, Retargeter, RetargetingConfig, RobotTargets, com_offset,
+    JointMapError, Retargeter, RetargetingConfig, RobotTargets, SampleChecks, com_offset,
     com_orthogonal_displacement, foot_points, forward_normal, load_joint_map,
     load_retargeting_config, map_orthogonal_displacement,
     map_orthogonal_displacement_from_start, point_on_feet_line, retarget_motion,
@@ -337,7 +337,9 @@ def test_human_start_calibration_or_first_frame(targets):
 
 
 def test_live_mode_starts_from_the_first_received_frame(targets):
-    r = Retargeter(targets, RetargetingConfig(), None, None)
+    # without the confirmation by the next sample (tests/test_robustness.py)
+    r = Retargeter(targets, RetargetingConfig(checks=SampleChecks(confirm_start=False)),
+                   None, None)
     s = r.initial_state()
     assert s.start is None
     s = r.step(s, None)  # nothing received yet: hold
@@ -556,7 +558,8 @@ OUTPUTS = {"q_desired": 32, "p_WCoM_desired": 2, "base_ref": 4, "contact_mode": 
 
 def test_mapper_ports(targets):
     mapper = RetargetingMapper(targets, RetargetingConfig(), START)
-    assert mapper.num_input_ports() == 1 and mapper.get_input_port(0).get_name() == "human_frame"
+    assert [mapper.get_input_port(k).get_name() for k in range(mapper.num_input_ports())] \
+        == ["human_frame", "human_frames"]
     for name, size in OUTPUTS.items():
         assert mapper.GetOutputPort(name).size() == size
 
@@ -608,7 +611,9 @@ def test_mapper_ticks_at_its_configured_period(targets, period):
 
 
 def test_mapper_outputs_are_latched_not_recomputed_per_eval(targets):
-    mapper = RetargetingMapper(targets, RetargetingConfig(), None)  # live: no start yet
+    # live: no start yet (taken from the first frame, without confirmation)
+    mapper = RetargetingMapper(
+        targets, RetargetingConfig(checks=SampleChecks(confirm_start=False)), None)
     ctx = mapper.CreateDefaultContext()
     port = mapper.GetInputPort("human_frame")
     q_port = mapper.GetOutputPort("q_desired")

@@ -2,8 +2,10 @@
 
 - `MvnReceiver`: listens on a UDP port in a background thread and always
   holds the latest complete sample (a `StreamSample`: the HumanFrame plus its
-  arrival time on time.monotonic()). Every datagram goes through
-  `handle_datagram`, which never raises: problems are counted in `stats`.
+  arrival time on time.monotonic()) and the recent ones, numbered in arrival
+  order (`samples_after`: every sample, none skipped, for a reader slower
+  than the stream). Every datagram goes through `handle_datagram`, which
+  never raises: problems are counted in `stats`.
 - `MvnSender`: sends a HumanMotion as an MVN network streamer would, at its
   real rate (speed factor, loop), through an optional datagram hook (fault
   injection, icub_teleop.motion.faults).
@@ -44,6 +46,8 @@ class MvnReceiver:
     history: keep the last `history` samples (0: only the latest), see
       `samples()`.
     poll_s: socket timeout [s]: how promptly `stop()` returns.
+    recent: how many samples `samples_after` can return (older ones are
+      counted in `recent_overflow` when a reader falls that far behind).
     The socket is bound in the constructor (errors surface there); the
     thread runs between `start()` and `stop()`, or inside a `with` block.
     """
@@ -52,15 +56,18 @@ class MvnReceiver:
                  character_id: Optional[int] = None, *,
                  required_types: Iterable[int] = REQUIRED_FOR_FRAME,
                  history: int = 0, poll_s: float = 0.05,
-                 receive_buffer_bytes: int = 4 * 1024 * 1024):
+                 receive_buffer_bytes: int = 4 * 1024 * 1024, recent: int = 1024):
         self._decoder = StreamDecoder(character_id, required_types)
         self._lock = threading.Condition()
         self._latest: Optional[StreamSample] = None
         self._history: Optional[deque[StreamSample]] = (
             deque(maxlen=history) if history > 0 else None)
+        self._recent: deque[tuple[int, StreamSample]] = deque(maxlen=max(1, recent))
+        self._sequence = 0  # samples completed so far (the newest one's number)
         self._stop = threading.Event()
         self._thread: Optional[threading.Thread] = None
         self.socket_errors = 0
+        self.recent_overflow = 0
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -136,8 +143,23 @@ class MvnReceiver:
                 self._latest = samples[-1]
                 if self._history is not None:
                     self._history.extend(samples)
+                for s in samples:
+                    self._sequence += 1
+                    self._recent.append((self._sequence, s))
             self._lock.notify_all()
         return samples
+
+    def samples_after(self, sequence: int) -> tuple[list[StreamSample], int]:
+        """The samples completed after sample number `sequence` (0: from the
+        first), oldest first, and the newest number. Samples numbered past
+        the `recent` buffer are gone (counted in recent_overflow)."""
+        with self._lock:
+            newest = self._sequence
+            if newest <= sequence:
+                return [], newest
+            out = [s for k, s in self._recent if k > sequence]
+            self.recent_overflow += max(0, newest - sequence - len(out))
+            return out, newest
 
     def latest(self) -> Optional[StreamSample]:
         """The newest complete sample (with its arrival time), or None."""
@@ -345,8 +367,11 @@ def cli_stream(args) -> int:
     if injector is not None:
         c = injector.counts
         line += (f"; injected: {c.lost} lost, {c.duplicated} duplicated, {c.reordered}"
-                 f" reordered, {c.dropout} in dropouts, {c.nan_samples} NaN,"
-                 f" {c.jump_samples} jumps, {c.restarts} restarts")
+                 f" reordered, {c.dropout} in dropouts, {c.bursts} bursts,"
+                 f" {c.nan_samples} NaN, {c.inf_samples} inf, {c.jump_samples} jumps,"
+                 f" {c.quat_samples} quaternions, {c.far_samples} far, {c.restarts} restarts"
+                 f" (datagrams; samples: {c.lost_samples} lost, {c.dropout_samples} in"
+                 f" dropouts, {c.burst_samples} held in bursts)")
     if st.interrupted:
         line += " (interrupted)"
     print(line, flush=True)
