@@ -31,6 +31,9 @@ def _add_run(sub):
                    help="no physics: integrate the controller's own model (fast retargeting)")
     p.add_argument("--fault", default=None,
                    help="inject faults into the replayed source, e.g. nan=0.01,jump=0.005")
+    p.add_argument("--start", type=float, default=None,
+                   help="replay the recording from this time [s] (its operator start)")
+    p.add_argument("--end", type=float, default=None, help="... to this time [s]")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func="icub_teleop.run:cli_run")
 

@@ -22,6 +22,7 @@ from .meshcat_viz import TeleopVisualizerConfig
 from .mvn_source import MvnSourceConfig
 from .paths import diagrams_dir
 from .retargeting import RetargetingConfig
+from .support_phase import SupportPhaseConfig
 from .zmp import ZmpCorrectorConfig
 
 
@@ -88,6 +89,9 @@ class MotionInput:
       spec, e.g. "nan=0.01,jump=0.005"); "" = none.
     hold_start_s: the motion starts after this lead-in [s] (the robot holds
       the start posture while the simulation settles).
+    start_s, end_s: a window of the recording [s on its own time base]; the
+      window's first sample is the operator's start (eq. 2, 8) and its
+      calibration is dropped (it belongs to the whole take).
     """
 
     source: str = "synthetic:squat"
@@ -95,6 +99,8 @@ class MotionInput:
     rate_hz: float = 240.0
     fault: str = ""
     hold_start_s: float = 0.5
+    start_s: float = 0.0  # replay only the recording from this time [s] ...
+    end_s: float = 0.0  # ... to this one (0: to its end); the start frame is then the operator's start
 
     @property
     def is_live(self) -> bool:
@@ -125,6 +131,8 @@ class Scenario:
     mvn_source: MvnSourceConfig = field(default_factory=MvnSourceConfig)
     retargeting: RetargetingConfig = field(default_factory=RetargetingConfig)
     zmp: ZmpCorrectorConfig = field(default_factory=ZmpCorrectorConfig)
+    # contact transitions to and from single support (issue 10)
+    support_phase: SupportPhaseConfig = field(default_factory=SupportPhaseConfig)
     # default: models/controller.yaml (one source of truth for the stack)
     controller: DifferentialIkConfig = field(default_factory=load_controller_config)
     visualizer: TeleopVisualizerConfig = field(default_factory=TeleopVisualizerConfig)
@@ -144,6 +152,10 @@ class Scenario:
             self.kinematic = True
         if getattr(args, "fault", None):
             self.motion.fault = args.fault
+        if getattr(args, "start", None) is not None:
+            self.motion.start_s = args.start
+        if getattr(args, "end", None) is not None:
+            self.motion.end_s = args.end
         if self.mode == "teleop" and self.requires_input:
             raise ScenarioError(f"scenario {self.name} needs --input PATH (an .mvnx, "
                                 ".bvh or YARP-dump folder, or udp://HOST:PORT)")
@@ -162,12 +174,17 @@ class Scenario:
                                 "(the plant is discrete)")
         if self.balance.period_s <= 0 or self.log.period_s <= 0:
             raise ScenarioError(f"scenario {self.name}: periods must be > 0")
+        m = self.motion
+        if m.start_s < 0 or m.end_s < 0 or (m.end_s and m.end_s <= m.start_s):
+            raise ScenarioError(f"scenario {self.name}: need 0 <= motion.start_s < motion.end_s "
+                                f"(or end_s 0), got {m.start_s}, {m.end_s}")
         if self.kinematic and self.mode != "teleop":
             raise ScenarioError(f"scenario {self.name}: kinematic mode needs mode: teleop")
         try:
             self.mvn_source.validate()
             self.retargeting.validate()
             self.zmp.validate()
+            self.support_phase.validate()
             validate_config(self.controller, f"scenario {self.name}: controller")
         except ValueError as e:
             raise ScenarioError(str(e)) from None

@@ -1,10 +1,17 @@
 """MakeTeleopDiagram: the whole teleoperation loop as one Drake diagram.
 
 ```
- MvnSource ─human_frame─▶ RetargetingMapper ─p_WCoM_desired─▶ ZmpCorrector ─p/v_WCoM_corrected─▶ DifferentialIkController ─desired_state─▶ plant (iCub + ground, SAP 1 ms, PD actuators)
-                                  │ q_desired, base_ref ──────────────────────────────────────▶ │                                       │
- BalanceMonitor ◀─ contact results, state ── com_state, support_polygon ─▶ ZmpCorrector          ◀──────────── plant_state ─────────────┘
+ MvnSource ─human_frame─▶ RetargetingMapper ─p_WCoM_desired, contact_mode─▶ SupportPhaseManager ─p_WCoM_desired─▶ ZmpCorrector ─p/v_WCoM_corrected─▶ DifferentialIkController ─desired_state─▶ plant (iCub + ground, SAP 1 ms, PD actuators)
+                                  │ q_desired, base_ref ─────────────────────────────│── support_stack, feet_offset ──────────────────────────▶ │                                       │
+ BalanceMonitor ◀─ contact results, state, support_mode ── com_state, feet_polygon ─▶ ZmpCorrector (margin_mode)   ◀──────────── plant_state ─────────────┘
 ```
+
+The SupportPhaseManager (support_phase.py) turns the mapper's contact mode
+into safe transitions to and from single support: it moves the CoM over
+the stance foot before the BalanceMonitor's `feet_polygon` (the planned
+stance feet, its `support_mode` output) shrinks to that sole, switches the
+controller's stack and lifts the swing foot; in double support it passes
+the mapper's CoM through unchanged.
 
 With `scenario.kinematic` there is no physics: the controller integrates its
 own configuration (open loop) and a KinematicRobot system turns it into the
@@ -36,6 +43,7 @@ from .run import BuiltDiagram, add_balance_monitor, add_meshcat_visualizer, add_
 from .scenario import Scenario
 from .start_posture import load_start_posture
 from .station import AddIcubStation, Station
+from .support_phase import LOG as PHASE_LOG, PHASE_NAMES, SupportPhaseManager
 from .zmp_corrector import ZmpCorrector
 
 UPPER_BODY_GROUPS = ("torso", "head", "left_arm", "right_arm")
@@ -88,11 +96,28 @@ def _shift_motion(motion: HumanMotion, hold_s: float) -> HumanMotion:
         foot_contacts=rep(motion.foot_contacts))
 
 
+def crop_motion(motion: HumanMotion, start_s: float, end_s: float) -> HumanMotion:
+    """The samples with start_s <= t - t[0] <= end_s, time re-zeroed; no
+    calibration (the window's first sample becomes the operator's start)."""
+    import dataclasses
+
+    rel = motion.t - motion.t[0]
+    idx = np.nonzero((rel >= start_s) & (rel <= end_s))[0]
+    if idx.size < 2:
+        raise ValueError(f"{motion.source}: no samples between {start_s} s and {end_s} s "
+                         f"(it lasts {motion.duration:.2f} s)")
+    cut = motion.slice(int(idx[0]), int(idx[-1]) + 1)
+    return dataclasses.replace(cut, t=cut.t - cut.t[0], calibration=None,
+                               metadata={**motion.metadata, "window_s": [start_s, end_s]})
+
+
 def load_scenario_motion(scenario: Scenario) -> Optional[HumanMotion]:
     m = scenario.motion
     if m.is_live:
         return None
     motion = load_motion(m.source, height=m.height_m, rate_hz=m.rate_hz)
+    if m.start_s > 0 or m.end_s > 0:
+        motion = crop_motion(motion, m.start_s, m.end_s or np.inf)
     if m.fault:
         from .motion.faults import apply_replay_faults
 
@@ -116,6 +141,7 @@ class TeleopSystems:
     controller: DifferentialIkController
     monitor: BalanceMonitor
     motion: Optional[HumanMotion]
+    support_phase: Optional[SupportPhaseManager] = None
 
 
 def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> BuiltDiagram:
@@ -155,6 +181,9 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
     zmp.set_name("zmp_corrector")
     controller = builder.AddSystem(DifferentialIkController(plant, icub, scenario.controller))
     controller.set_name("diff_ik_controller")
+    phases = builder.AddSystem(SupportPhaseManager(
+        plant, icub, targets.q_start, scenario.support_phase, scenario.zmp,
+        single_support_available=scenario.controller.has_single_support()))
 
     if scenario.kinematic:
         robot = builder.AddSystem(KinematicRobot(plant, icub))
@@ -172,8 +201,19 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
         add_pushes(builder, station, scenario)
 
     builder.Connect(source.GetOutputPort("human_frame"), mapper.GetInputPort("human_frame"))
-    builder.Connect(mapper.GetOutputPort("contact_mode"), monitor.GetInputPort("contact_mode"))
-    builder.Connect(mapper.GetOutputPort("p_WCoM_desired"), zmp.GetInputPort("p_WCoM_desired"))
+    # support phases: mapper -> manager -> corrector, monitor (polygon feet), controller
+    for name in ("contact_mode", "p_WCoM_desired", "q_desired"):
+        builder.Connect(mapper.GetOutputPort(name), phases.GetInputPort(name))
+    builder.Connect(state_port, phases.GetInputPort("plant_state"))
+    builder.Connect(monitor.GetOutputPort("com_state"), phases.GetInputPort("com_state"))
+    builder.Connect(monitor.GetOutputPort("contact_mask"), phases.GetInputPort("contact_mask"))
+    for name in ("p_WCoM_corrected", "v_WCoM_corrected"):
+        builder.Connect(zmp.GetOutputPort(name), phases.GetInputPort(name))
+    builder.Connect(phases.GetOutputPort("support_mode"), monitor.GetInputPort("contact_mode"))
+    builder.Connect(phases.GetOutputPort("p_WCoM_desired"), zmp.GetInputPort("p_WCoM_desired"))
+    builder.Connect(phases.GetOutputPort("margin_mode"), zmp.GetInputPort("margin_mode"))
+    for name in ("support_stack", "feet_offset", "feet_offset_rate"):
+        builder.Connect(phases.GetOutputPort(name), controller.GetInputPort(name))
     builder.Connect(monitor.GetOutputPort("com_state"), zmp.GetInputPort("com_state_measured"))
     builder.Connect(monitor.GetOutputPort("feet_polygon"), zmp.GetInputPort("support_polygon"))
     builder.Connect(mapper.GetOutputPort("q_desired"), controller.GetInputPort("q_desired"))
@@ -193,6 +233,8 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
         "mapper_status": mapper.GetOutputPort("status"),
         "clamp_counts": mapper.GetOutputPort("clamp_counts"),
         "com_desired": mapper.GetOutputPort("p_WCoM_desired"),
+        "com_planned": phases.GetOutputPort("p_WCoM_desired"),
+        "support_phase": phases.GetOutputPort("support_phase"),
         "com_corrected": zmp.GetOutputPort("p_WCoM_corrected"),
         "com_velocity_corrected": zmp.GetOutputPort("v_WCoM_corrected"),
         "zmp_corrector": zmp.GetOutputPort("p_WZmp"),
@@ -237,7 +279,7 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
 
     diagram = builder.Build()
     diagram.set_name(f"icub_teleop_{scenario.name}")
-    systems = TeleopSystems(source, mapper, zmp, controller, monitor, motion)
+    systems = TeleopSystems(source, mapper, zmp, controller, monitor, motion, phases)
     upper = upper_body_indices()
 
     def plots(out_dir: Path, signals: dict, summary: dict):
@@ -325,7 +367,8 @@ def teleop_summary(signals: dict, scenario: Scenario, icub: IcubModel) -> dict:
     cc = signals["com_corrected"]
     m = min(cc.shape[1], b.shape[0])
     out["com_rmse_m"] = float(np.sqrt(np.mean(np.sum((cc[:, :m].T - b[:m, BAL["p_WCoM"]][:, :2]) ** 2, axis=1))))
-    cd = signals["com_desired"]
+    # the corrector's input: the mapper's CoM, or the support phases' plan
+    cd = signals.get("com_planned", signals["com_desired"])
     out["com_correction_max_m"] = float(np.max(np.linalg.norm(cd - cc, axis=0)))
     # controller tick time (status layout: DifferentialIkController.status_names)
     st = signals["controller_status"]
@@ -348,7 +391,41 @@ def teleop_summary(signals: dict, scenario: Scenario, icub: IcubModel) -> dict:
     }
     out["joints_clamped"] = {JOINT_NAMES[j]: int(c) for j, c in
                              enumerate(signals["clamp_counts"][:, -1]) if c > 0}
+    if "support_phase" in signals:
+        out["support_phase"] = support_phase_summary(signals)
     out["q_index"] = [int(i) for i in icub.q_index]
+    return out
+
+
+def support_phase_summary(signals: dict) -> dict:
+    """Single-support figures from the support_phase log: counts, the lift
+    delays [s] (request to lift), time per phase [s], and per lift the
+    swing foot's height and the ZMP margin while on one foot."""
+    sp = signals["support_phase"]
+    t = signals["support_phase.t"]
+    L = PHASE_LOG
+    phase = np.rint(sp[L["phase"]]).astype(int)
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    lifts = np.rint(sp[L["lifts"]]).astype(int)
+    new_lift = np.flatnonzero(np.diff(lifts) > 0) + 1
+    out = {
+        "lifts": int(lifts[-1]),
+        "landings": int(sp[L["landings"], -1]),
+        "aborted": int(sp[L["aborted"], -1]),
+        "filtered_requests": int(sp[L["filtered"], -1]),
+        "lift_delays_s": [float(sp[L["last_lift_delay_s"], i]) for i in new_lift],
+        "max_wait_s": float(np.max(sp[L["waiting_s"]])) if t.size else 0.0,
+        "single_support_s": float(sp[L["single_support_s"], -1]),
+        "phase_s": {name: float(np.sum(phase == k) * dt) for k, name in enumerate(PHASE_NAMES)},
+        "final_phase": PHASE_NAMES[phase[-1]] if phase.size else None,
+    }
+    b = signals["balance"].T
+    tb = signals["balance.t"]
+    single = np.interp(tb, t, (phase == 3).astype(float)) > 0.5 if t.size else np.zeros(0, bool)
+    zm = b[:, BAL["polygon_margin_zmp"]][:, 0]
+    out["zmp_min_margin_single_m"] = float(np.min(zm[single])) if single.any() else None
+    out["zmp_inside_fraction_single"] = (float(np.mean(zm[single] >= 0.0))
+                                         if single.any() else None)
     return out
 
 
