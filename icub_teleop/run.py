@@ -337,6 +337,11 @@ def cli_run(args) -> int:
     for f in ("summary.json", "signals.npz", "replay.html"):
         if (run_dir / f).exists():
             print(f"  {f}: {run_dir / f}")
+    plots = sorted(p.name for p in run_dir.glob("*.png"))
+    if plots:
+        print(f"  plots: {', '.join(plots)}")
+    if meshcat is not None and sys.stdin.isatty():
+        input(f"Meshcat stays open at {meshcat.web_url()}; press Enter to quit. ")
     if not summary["completed"]:
         print(f"icub-teleop: run did not complete: {summary['reason']}", file=sys.stderr)
         return 1
