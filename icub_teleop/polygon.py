@@ -64,9 +64,10 @@ class SupportPolygon:
                 f"a support polygon needs (K>=3, 2) vertices, got shape {np.shape(self.vertices)}")
         if A.shape != (K, 2) or b.shape != (K,):
             raise ValueError(f"A must be ({K}, 2) and b ({K},), got {A.shape} and {b.shape}")
-        if not (np.all(np.isfinite(V)) and np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
+        if not (np.isfinite(V).all() and np.isfinite(A).all() and np.isfinite(b).all()):
             raise ValueError("support polygon has non-finite vertices or halfspaces")
-        if not np.allclose(np.linalg.norm(A, axis=1), 1.0, atol=1e-9):
+        # np.allclose(|A_i|, 1, atol=1e-9) (rtol 1e-5), without its overhead
+        if not (np.abs(np.sqrt(np.einsum("ij,ij->i", A, A)) - 1.0) <= 1e-9 + 1e-5).all():
             raise ValueError("support polygon halfspace rows must have unit norm")
         for name, arr in (("vertices", V), ("A", A), ("b", b)):
             arr.setflags(write=False)
@@ -85,9 +86,14 @@ class SupportPolygon:
         return f"SupportPolygon(vertices={self.vertices.tolist()})"
 
 
+def _next(n: int) -> np.ndarray:
+    """Indices 1, 2, ..., n-1, 0 (np.roll(x, -1) as a gather)."""
+    return (np.arange(n) + 1) % n
+
+
 def _halfspaces_of_ccw(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit outward normals and offsets of the edges of CCW vertices V."""
-    E = np.roll(V, -1, axis=0) - V
+    E = V[_next(V.shape[0])] - V
     N = np.column_stack([E[:, 1], -E[:, 0]])
     N /= np.linalg.norm(N, axis=1, keepdims=True)
     return N, np.einsum("ij,ij->i", N, V)
@@ -110,30 +116,35 @@ def convex_hull(points_xy: np.ndarray, tol: float = _GEOM_TOL_M) -> SupportPolyg
         raise DegeneratePolygonError(f"{P.shape[0]} point(s) span no area; need >= 3 non-collinear")
     # Merge points closer than tol (greedy, in input order; N is small).
     D2 = np.sum((P[:, None, :] - P[None, :, :]) ** 2, axis=2)
-    keep = np.ones(P.shape[0], dtype=bool)
-    for i in range(P.shape[0]):
-        if keep[i]:
-            dup = D2[i] <= tol * tol
-            dup[: i + 1] = False
-            keep[dup] = False
-    P = P[keep]
+    close = D2 <= tol * tol
+    if np.count_nonzero(close) > P.shape[0]:  # some pair off the diagonal; else nothing to merge
+        keep = np.ones(P.shape[0], dtype=bool)
+        for i in range(P.shape[0]):
+            if keep[i]:
+                dup = close[i].copy()
+                dup[: i + 1] = False
+                keep[dup] = False
+        P = P[keep]
     P = P[np.lexsort((P[:, 1], P[:, 0]))]
+    # The chains on Python floats: the same IEEE double arithmetic as on
+    # numpy scalars, without their per-element overhead.
+    pts: list[list[float]] = P.tolist()
 
-    def cross(o: np.ndarray, a: np.ndarray, c: np.ndarray) -> float:
-        return float((a[0] - o[0]) * (c[1] - o[1]) - (a[1] - o[1]) * (c[0] - o[0]))
+    def cross(o: list[float], a: list[float], c: list[float]) -> float:
+        return (a[0] - o[0]) * (c[1] - o[1]) - (a[1] - o[1]) * (c[0] - o[0])
 
-    def chain(points: np.ndarray) -> list[np.ndarray]:
+    def chain(points: list[list[float]]) -> list[list[float]]:
         # Exact predicate here (a tolerance would break the sort order's
         # assumptions); near-collinear vertices are removed afterwards.
-        out: list[np.ndarray] = []
+        out: list[list[float]] = []
         for p in points:
             while len(out) >= 2 and cross(out[-2], out[-1], p) <= 0.0:
                 out.pop()
             out.append(p)
         return out
 
-    lower = chain(P)
-    upper = chain(P[::-1])
+    lower = chain(pts)
+    upper = chain(pts[::-1])
     hull = lower[:-1] + upper[:-1]
     # Drop vertices within tol of the line through their neighbours.
     changed = True
@@ -141,7 +152,7 @@ def convex_hull(points_xy: np.ndarray, tol: float = _GEOM_TOL_M) -> SupportPolyg
         changed = False
         for i in range(len(hull)):
             o, a, c = hull[i - 1], hull[i], hull[(i + 1) % len(hull)]
-            if abs(cross(o, a, c)) <= tol * float(np.hypot(*(c - o))):
+            if abs(cross(o, a, c)) <= tol * float(np.hypot(c[0] - o[0], c[1] - o[1])):
                 del hull[i]
                 changed = True
                 break
@@ -187,7 +198,8 @@ def rect_polygon(center_xy: np.ndarray, size_xy: tuple[float, float],
 
 def _shoelace_area(V: np.ndarray) -> float:
     x, y = V[:, 0], V[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    nxt = _next(V.shape[0])
+    return 0.5 * float(np.dot(x, y[nxt]) - np.dot(x[nxt], y))
 
 
 def area(poly: SupportPolygon) -> float:
