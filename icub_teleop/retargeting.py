@@ -1081,9 +1081,12 @@ def smootherstep_slope(s: float) -> float:
 
 def coast(tau: float, decay_s: float) -> tuple[float, float]:
     """(distance per unit initial speed [s], speed gain [-]) after tau [s] of
-    a coast whose speed ramps 1 -> 0 as 1 - smootherstep(tau / decay_s)."""
+    a coast whose speed ramps 1 -> 0 as 1 - smootherstep(tau / decay_s)
+    (decay_s = inf: constant speed)."""
     if tau <= 0.0:
         return 0.0, 1.0
+    if math.isinf(decay_s):
+        return tau, 1.0
     if decay_s <= 0.0:
         return 0.0, 0.0
     s = min(tau / decay_s, 1.0)
@@ -1117,10 +1120,11 @@ class SmootherState:
 
     refs: the references sent at the last tick. mode: TRACK, HOLD, BLEND or
     WAIT (no good sample yet). The held trajectory (HOLD, and the start of a
-    BLEND): q_desired = q0 + v0 * coast(t - t_coast) (clamped to the range),
-    CoM com0 and base base0. t_blend: start of the blend [s]. holds, blends:
-    interruptions and blends so far. weight: the held trajectory's weight in
-    the last output (1 holding, 1 -> 0 blending, 0 tracking).
+    BLEND): q_desired = q0 + v0 * coast(t - t_coast, decay_s) (clamped to
+    the range), CoM com0 and base base0. t_blend, blend_s: start [s] and
+    length [s] of the blend. holds, blends: interruptions and blends so far.
+    weight: the held trajectory's weight in the last output (1 holding,
+    1 -> 0 blending, 0 tracking).
     """
 
     refs: CommandedReferences
@@ -1130,7 +1134,10 @@ class SmootherState:
     com0: Optional[np.ndarray] = None
     base0: Optional[np.ndarray] = None
     t_coast: float = 0.0
+    decay_s: float = 0.0
     t_blend: float = 0.0
+    blend_s: float = 0.0
+    t_refs: float = 0.0  # the time refs stand for (tracking: the target's mapping time)
     holds: int = 0
     blends: int = 0
     weight: float = 1.0
@@ -1144,20 +1151,35 @@ class ReferenceSmoother:
     (see the module docstring): `tick(state, now, target, since_good_s,
     hold_after_s, resumed)` once per mapper tick.
 
-    q_lower, q_upper: (32,) commanded range [rad]; decay_s: rate ramp-down
-    [s]; blend_s: blend-in time [s].
+    - Interrupted (no good sample for hold_after_s): HOLD. q_desired coasts
+      from the last references, its rate ramping to zero over decay_s [s];
+      CoM and base hold.
+    - Good samples again: BLEND from that held trajectory to the live
+      references over blend_s [s] with the quintic weight w = 1 -
+      smootherstep(tau / blend_s): out = w h + (1 - w) x and its rate
+      w h' + (1 - w) x' + w' (h - x), continuous in position and velocity.
+    - A good sample after rejected ones (no interruption): BLEND from the
+      last references extrapolated at their rate, over blend_s *
+      sqrt(offset / step_rad) (offset: the largest joint offset to the live
+      references; a full one-sample jump step_rad blends over blend_s, a
+      smaller one faster with the same peak acceleration), so that an
+      accepted step never jumps and a dropped sample costs no lag.
+
+    q_lower, q_upper: (32,) commanded range [rad]; step_rad: the one-sample
+    joint jump bound [rad] (SampleChecks.max_joint_step_deg).
     """
 
     def __init__(self, q_lower: np.ndarray, q_upper: np.ndarray, decay_s: float,
-                 blend_s: float) -> None:
+                 blend_s: float, step_rad: float = math.radians(30.0)) -> None:
         self.q_lower, self.q_upper = np.asarray(q_lower), np.asarray(q_upper)
         self.decay_s, self.blend_s = float(decay_s), float(blend_s)
+        self.step_rad = float(step_rad)
 
     def initial_state(self, out: RetargetingOutput) -> SmootherState:
         return SmootherState(CommandedReferences.of(out))
 
     def _held(self, st: SmootherState, now: float) -> CommandedReferences:
-        d, g = coast(now - st.t_coast, self.decay_s)
+        d, g = coast(now - st.t_coast, st.decay_s)
         q = st.q0 + d * st.v0
         qc = np.clip(q, self.q_lower, self.q_upper)
         v = np.where(qc == q, g * st.v0, 0.0)
@@ -1171,43 +1193,52 @@ class ReferenceSmoother:
                                    t_coast=now, **changes)
 
     def tick(self, st: SmootherState, now: float, target: RetargetingOutput,
-             since_good_s: float, hold_after_s: float, resumed: bool) -> SmootherState:
-        """One tick at time now [s]. target: the retargeter's latest output;
-        since_good_s: time since the last good sample [s] (inf: none yet);
-        resumed: a good sample came after rejected ones this tick."""
-        interrupted = since_good_s > hold_after_s
+             t_target: float, hold_after_s: float, resumed: bool) -> SmootherState:
+        """One tick at time now [s]. target: the retargeter's latest output,
+        mapped at t_target [s] (-inf: no good sample yet); resumed: a good
+        sample came after rejected ones this tick."""
+        interrupted = now - t_target > hold_after_s
         mode = st.mode
         if mode == WAIT:
             if interrupted:
                 return st
             return dataclasses.replace(st, refs=CommandedReferences.of(target), mode=TRACK,
-                                       weight=0.0)
+                                       weight=0.0, t_refs=t_target)
         if interrupted:
             if mode != HOLD:  # from the references sent last
-                st = self._hold_from(st, st.refs, now, mode=HOLD, holds=st.holds + 1)
-            return dataclasses.replace(st, refs=self._held(st, now), weight=1.0)
+                st = self._hold_from(st, st.refs, now, mode=HOLD, holds=st.holds + 1,
+                                     decay_s=self.decay_s)
+            return dataclasses.replace(st, refs=self._held(st, now), weight=1.0, t_refs=now)
         if mode == HOLD:  # good samples again: blend from the held trajectory
-            st = dataclasses.replace(st, mode=BLEND, t_blend=now, blends=st.blends + 1)
-        elif resumed:  # after rejected samples: blend from where the references are
-            st = self._hold_from(st, st.refs, now, mode=BLEND, t_blend=now,
-                                 blends=st.blends + 1)
+            st = dataclasses.replace(st, mode=BLEND, t_blend=now, blend_s=self.blend_s,
+                                     blends=st.blends + 1)
+        elif resumed:  # after rejected samples: from the last references, extrapolated
+            st = self._hold_from(st, st.refs, st.t_refs, mode=BLEND, t_blend=now,
+                                 decay_s=math.inf, blends=st.blends + 1)
+            offset = float(np.max(np.abs(target.q_desired - self._held(st, now).q_desired)))
+            st = dataclasses.replace(
+                st, blend_s=self.blend_s * math.sqrt(min(1.0, offset / self.step_rad)))
         if st.mode == BLEND:
-            s = (now - st.t_blend) / self.blend_s if self.blend_s > 0 else 1.0
+            s = (now - st.t_blend) / st.blend_s if st.blend_s > 0 else 1.0
             if s < 1.0:
                 h = self._held(st, now)
                 w = 1.0 - smootherstep(s)
-                dw = -smootherstep_slope(s) / self.blend_s
+                dw = -smootherstep_slope(s) / st.blend_s
                 x = CommandedReferences.of(target)
                 q = w * h.q_desired + (1.0 - w) * x.q_desired
+                # the weight's rate acts on the offset to the target moving
+                # on at its rate between samples (not its zero-order hold)
+                x_moving = x.q_desired + x.q_desired_rate * max(0.0, now - t_target)
                 v = (w * h.q_desired_rate + (1.0 - w) * x.q_desired_rate
-                     + dw * (h.q_desired - x.q_desired))
+                     + dw * (h.q_desired - x_moving))
                 refs = CommandedReferences(
                     np.clip(q, self.q_lower, self.q_upper), v,
                     w * h.p_WCoM_desired + (1.0 - w) * x.p_WCoM_desired,
                     w * h.base_ref + (1.0 - w) * x.base_ref)
-                return dataclasses.replace(st, refs=refs, weight=w)
+                return dataclasses.replace(st, refs=refs, weight=w, t_refs=now)
             st = dataclasses.replace(st, mode=TRACK)
-        return dataclasses.replace(st, refs=CommandedReferences.of(target), weight=0.0)
+        return dataclasses.replace(st, refs=CommandedReferences.of(target), weight=0.0,
+                                   t_refs=t_target)
 
 
 def _frame_key(frame) -> Optional[tuple]:

@@ -102,7 +102,7 @@ class RetargetingMapper(LeafSystem):
         self.retargeter = Retargeter(robot, config, joint_map, human_start)
         self.config = cfg = self.retargeter.config
         self.smoother = ReferenceSmoother(robot.q_lower, robot.q_upper, cfg.rate_decay_s,
-                                          cfg.blend_s)
+                                          cfg.blend_s, math.radians(cfg.checks.max_joint_step_deg))
         self._frame_port = self.DeclareAbstractInputPort("human_frame", AbstractValue.Make(None))
         self._frames_port = self.DeclareAbstractInputPort("human_frames", AbstractValue.Make(()))
         initial = self.retargeter.initial_state()
@@ -191,8 +191,8 @@ class RetargetingMapper(LeafSystem):
                 resumed = True
         if new is not current:
             state.get_mutable_abstract_state(self._state_index).set_value(new)
-        since = now - new.good_now if math.isfinite(new.good_now) else math.inf
-        smoothed = self.smoother.tick(self.smoother_state(context), now, new.output, since,
+        t_good = new.good_now if math.isfinite(new.good_now) else -math.inf
+        smoothed = self.smoother.tick(self.smoother_state(context), now, new.output, t_good,
                                       self.hold_after_s(new), resumed)
         state.get_mutable_abstract_state(self._smoother_index).set_value(smoothed)
 

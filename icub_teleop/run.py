@@ -1,7 +1,9 @@
 """Run a scenario and write its run folder.
 
 Every run writes, atomically (temp file + rename) and whatever happens
-(normal end, Ctrl-C, an exception in a system):
+(normal end, Ctrl-C, an exception in a system, a monitor that stops the
+simulation such as robustness.controller_hold_monitor; then summary.json has
+`completed: false` and the `reason`, signals.npz what was logged so far):
   scenario.yaml  the resolved scenario (yaml_dump_typed)
   summary.json   figures of merit (`fell`, `completed`, ...)
   signals.npz    every logged signal, with `<name>.t` sample times
@@ -22,6 +24,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 import numpy as np
+from pydrake.common.yaml import yaml_dump_typed
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role, StartMeshcat
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
@@ -31,7 +34,7 @@ from .balance_monitor import SLICES as BAL, BalanceMonitor
 from .disturbance import BasePush
 from .paths import logs_dir
 from .robot import load_robot_config
-from .scenario import Scenario, dump_scenario, load_scenario
+from .scenario import Scenario, load_scenario
 from .station import AddIcubStation, Station, desired_state_for
 
 
@@ -197,7 +200,7 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
     Returns the summary (also written to summary.json)."""
     out_dir = Path(out_dir) if out_dir else default_run_dir(scenario.name)
     out_dir.mkdir(parents=True, exist_ok=True)
-    dump_scenario(scenario, out_dir / "scenario.yaml")
+    atomic_write_bytes(out_dir / "scenario.yaml", yaml_dump_typed(scenario).encode())
     record_html = scenario.log.replay_html if record_html is None else record_html
     if record_html and meshcat is None:
         meshcat = _offline_meshcat()
@@ -217,6 +220,8 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
         built = build(scenario, meshcat)
         simulator = Simulator(built.diagram)
         ApplySimulatorConfig(scenario.simulator_config, simulator)
+        if built.extras.get("monitor") is not None:  # e.g. robustness.controller_hold_monitor
+            simulator.set_monitor(built.extras["monitor"])
         if built.visualizer is not None and record_html:
             built.visualizer.StartRecording(False)
         simulator.Initialize()
@@ -251,14 +256,20 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
             summary["realtime_factor"] = t_sim / wall if wall > 0 else None
             signals = {}
             if built is not None and simulator is not None:
-                signals = collect_signals(built, simulator.get_context())
-                summary.update(balance_summary(signals, scenario))
+                # the signals first: a summary that fails never costs the log
+                try:
+                    signals = collect_signals(built, simulator.get_context())
+                    atomic_write_npz(out_dir / "signals.npz", signals)
+                except Exception as e:
+                    summary["signals_error"] = f"{type(e).__name__}: {e}"
+                parts = [lambda: balance_summary(signals, scenario)]
                 if built.summarize is not None:
+                    parts.append(lambda: built.summarize(signals, scenario))
+                for part in parts if signals else ():
                     try:
-                        summary.update(built.summarize(signals, scenario))
+                        summary.update(part())
                     except Exception as e:  # never lose the log over a summary bug
                         summary["summary_error"] = f"{type(e).__name__}: {e}"
-                atomic_write_npz(out_dir / "signals.npz", signals)
             atomic_write_json(out_dir / "summary.json", summary)
             if built is not None and built.visualizer is not None and record_html:
                 try:

@@ -22,6 +22,7 @@ from .meshcat_viz import TeleopVisualizerConfig
 from .mvn_source import MvnSourceConfig
 from .paths import diagrams_dir
 from .retargeting import RetargetingConfig
+from .robustness import SafetyConfig
 from .support_phase import SupportPhaseConfig
 from .zmp import ZmpCorrectorConfig
 
@@ -136,6 +137,8 @@ class Scenario:
     # default: models/controller.yaml (one source of truth for the stack)
     controller: DifferentialIkConfig = field(default_factory=load_controller_config)
     visualizer: TeleopVisualizerConfig = field(default_factory=TeleopVisualizerConfig)
+    # velocity-step limit of the summary, stop on a controller that cannot solve (issue 9)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     def apply_cli(self, args) -> None:
         """--input, --no-zmp-correction, --kinematic, --fault."""
@@ -184,6 +187,7 @@ class Scenario:
             self.mvn_source.validate()
             self.retargeting.validate()
             self.zmp.validate()
+            self.safety.validate()
             self.support_phase.validate()
             validate_config(self.controller, f"scenario {self.name}: controller")
         except ValueError as e:

@@ -33,11 +33,13 @@ from . import polygon
 from .balance_monitor import SLICES as BAL, BalanceMonitor
 from .diff_ik_controller import DifferentialIkController
 from .meshcat_viz import TeleopVisualizer
+from .motion.faults import apply_replay_faults
 from .motion.load import load_motion
 from .motion.model import HumanMotion
 from .mvn_source import MvnSource, MvnSourceConfig
 from .retargeting import RobotTargets
 from .retargeting_mapper import RetargetingMapper
+from .robustness import command_summary, controller_hold_monitor, input_summary
 from .robot import JOINT_NAMES, AddIcub, IcubModel, joint_groups, load_robot_config
 from .run import BuiltDiagram, add_balance_monitor, add_meshcat_visualizer, add_pushes
 from .scenario import Scenario
@@ -118,11 +120,7 @@ def load_scenario_motion(scenario: Scenario) -> Optional[HumanMotion]:
     motion = load_motion(m.source, height=m.height_m, rate_hz=m.rate_hz)
     if m.start_s > 0 or m.end_s > 0:
         motion = crop_motion(motion, m.start_s, m.end_s or np.inf)
-    if m.fault:
-        from .motion.faults import apply_replay_faults
-
-        motion = apply_replay_faults(motion, m.fault)
-    return motion
+    return motion  # clean: MakeTeleopDiagram injects scenario.motion.fault after the lead-in
 
 
 def _live_address(source: str) -> tuple[str, int]:
@@ -159,6 +157,9 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
     motion = load_scenario_motion(scenario)
     src_cfg = scenario.mvn_source
     if scenario.motion.is_live:
+        if scenario.motion.fault:
+            raise ValueError("--fault injects faults into a replayed recording; for a live"
+                             " stream inject them at the sender: icub-teleop stream --fault")
         host, port = _live_address(scenario.motion.source)
         src_cfg = MvnSourceConfig(mode="live", timeout_s=src_cfg.timeout_s,
                                   period_s=src_cfg.period_s, host=host, port=port,
@@ -170,7 +171,11 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
               f"{source.receiver.port}", file=sys.stderr, flush=True)
     else:
         motion = _shift_motion(motion, scenario.motion.hold_start_s)
-        source = builder.AddSystem(MvnSource(src_cfg, motion))
+        replay = motion
+        if scenario.motion.fault:  # applied as samples are read (motion.faults.FaultyMotion)
+            replay = apply_replay_faults(motion, scenario.motion.fault,
+                                         t_start=max(scenario.motion.hold_start_s, 0.0))
+        source = builder.AddSystem(MvnSource(src_cfg, replay))
     source.set_name("mvn_source")
 
     # ---- mapper, ZMP corrector, controller
@@ -200,7 +205,8 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
         monitor = add_balance_monitor(builder, station, scenario)
         add_pushes(builder, station, scenario)
 
-    builder.Connect(source.GetOutputPort("human_frame"), mapper.GetInputPort("human_frame"))
+    # every delivered sample, so that each one is checked (issue 9)
+    builder.Connect(source.GetOutputPort("human_frames"), mapper.GetInputPort("human_frames"))
     # support phases: mapper -> manager -> corrector, monitor (polygon feet), controller
     for name in ("contact_mode", "p_WCoM_desired", "q_desired"):
         builder.Connect(mapper.GetOutputPort(name), phases.GetInputPort(name))
@@ -231,6 +237,8 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
         "base_ref": mapper.GetOutputPort("base_ref"),
         "contact_mode": mapper.GetOutputPort("contact_mode"),
         "mapper_status": mapper.GetOutputPort("status"),
+        "mapper_rejections": mapper.GetOutputPort("rejections"),
+        "mapper_input": mapper.GetOutputPort("input_status"),
         "clamp_counts": mapper.GetOutputPort("clamp_counts"),
         "com_desired": mapper.GetOutputPort("p_WCoM_desired"),
         "com_planned": phases.GetOutputPort("p_WCoM_desired"),
@@ -293,9 +301,18 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
         return f"ZMP margin {m * 1000:6.1f} mm" if np.isfinite(m) else "ZMP margin   n/a"
 
     def summarize(signals: dict, sc: Scenario) -> dict:
-        return teleop_summary(signals, sc, icub)
+        out = teleop_summary(signals, sc, icub)
+        t = signals["q_cmd.t"]
+        reached = (float(t[-1]) if t.size else 0.0) - max(sc.motion.hold_start_s, 0.0)
+        out["input"].update(input_summary(signals, source, until_s=reached))
+        rc = sc.retargeting
+        out["command"] = command_summary(
+            signals, icub.q_lower, icub.q_upper, icub.v_limit, sc.safety, list(JOINT_NAMES),
+            event_window_s=max(rc.rate_decay_s, rc.blend_s) + 0.1)
+        return out
 
-    extras = {"plots": plots, "progress": progress, "systems": systems}
+    extras = {"plots": plots, "progress": progress, "systems": systems,
+              "monitor": controller_hold_monitor(controller, scenario.safety)}
     if motion is not None:
         extras["auto_duration_s"] = float(motion.t[-1] - motion.t[0]) + 0.5
     built = BuiltDiagram(diagram, station, loggers, viz, meshcat, summarize=summarize,

@@ -172,6 +172,13 @@ class MvnReceiver:
             return list(self._history or ())
 
     @property
+    def character_id(self) -> Optional[int]:
+        """The character accepted: the filter, else the first one that
+        completed a sample (None until then)."""
+        with self._lock:
+            return self._decoder.assembler.character_id
+
+    @property
     def stats(self) -> StreamStats:
         """A snapshot of the counters."""
         with self._lock:
