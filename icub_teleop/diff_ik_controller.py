@@ -27,6 +27,20 @@ Integration mode (config `integration`):
   at the price of the above; kept for robots or simulations with stiff,
   accurate joint tracking.
 
+Support stacks (single support, issue 10): besides `stack` (double
+support) the config names one stack per single-support mode,
+`single_support_stacks: {left: ..., right: ...}` (the stance side), e.g.
+`(lFoot + rSwing + head) / com / (base + torso + lArm + rArm + rLeg)`. The
+`support_stack` input (0 double, 1 left, 2 right support) selects the stack
+each tick; every stack's HierarchicalQp is built once, in the constructor.
+A switch keeps the integrated configuration and the last command (no
+re-anchoring), warm-starts the new cascade from the last velocity, and
+blends the references of the tasks the new stack adds from their value at
+the switch to their input over `stack_blend_s` (minimum jerk), so a task
+that appears with an error (the swing leg's posture) does not jump the
+velocity. `feet_offset` moves the sole frame tasks' references from their
+anchors (the swing foot's lift, the landing approach).
+
 Safety: a failed or non-finite QP solution, or non-finite references, is
 never sent: the controller holds its last command (zero velocity), keeps its
 configuration and counts the tick in `status`. Commanded positions are always
@@ -57,7 +71,9 @@ from .tasks import (
     PostureTask,
     RobotKinematics,
     Task,
+    quat_exp,
     quat_to_rotation,
+    rotation_log,
     rotation_to_quat,
 )
 
@@ -66,6 +82,14 @@ PAPER_STACK = "(lFoot + rFoot + head) / (com + base + torso + lArm + rArm)"
 # level of its own above the base (see the comment there and README).
 BALANCE_FIRST_STACK = "(lFoot + rFoot + head) / com / (base + torso + lArm + rArm)"
 TASK_TYPES = ("frame_pose", "com", "base", "posture")
+# Single support: the stance foot's contact task and a swing task on the
+# other sole (hard: its contact pose raised by the support phase manager).
+SINGLE_SUPPORT_STACKS = {
+    "left": "(lFoot + rSwing + head) / com / (base + torso + lArm + rArm)",
+    "right": "(rFoot + lSwing + head) / com / (base + torso + lArm + rArm)",
+}
+# values of the support_stack input
+SUPPORT_STACKS = ("double", "left", "right")
 
 
 class IntegrationMode(enum.Enum):
@@ -100,6 +124,8 @@ def paper_tasks() -> dict[str, TaskConfig]:
         "rArm": TaskConfig(type="posture", groups=["right_arm"], gain=20.0),
         "lLeg": TaskConfig(type="posture", groups=["left_leg"], gain=10.0),
         "rLeg": TaskConfig(type="posture", groups=["right_leg"], gain=10.0),
+        "lSwing": TaskConfig(type="frame_pose", frame="l_sole", gain=10.0),
+        "rSwing": TaskConfig(type="frame_pose", frame="r_sole", gain=10.0),
     }
 
 
@@ -108,7 +134,11 @@ class DifferentialIkConfig:
     """models/controller.yaml, typed. Units: s, 1/s."""
 
     period_s: float = 0.004
-    stack: str = BALANCE_FIRST_STACK
+    stack: str = BALANCE_FIRST_STACK  # double support
+    # stance side ("left", "right") -> its stack; "" = no single support on that side
+    single_support_stacks: dict[str, str] = field(
+        default_factory=lambda: dict(SINGLE_SUPPORT_STACKS))
+    stack_blend_s: float = 1.0  # references of the tasks a switch adds blend in over this [s]
     tasks: dict[str, TaskConfig] = field(default_factory=paper_tasks)
     damping: float = 1e-4  # weight of |v|^2 on every level
     joint_limit_gain: float = 0.05  # fraction of the distance to a limit per tick, (0, 1]
@@ -118,6 +148,16 @@ class DifferentialIkConfig:
 
     def integration_mode(self) -> IntegrationMode:
         return IntegrationMode(self.integration)
+
+    def support_stack_expressions(self) -> list[str]:
+        """The stacks for support_stack 0, 1, 2 (double, left, right); a
+        side without a stack of its own runs the double-support one."""
+        return [self.stack] + [self.single_support_stacks.get(k) or self.stack
+                               for k in SUPPORT_STACKS[1:]]
+
+    def has_single_support(self) -> bool:
+        """Both sides have a single-support stack."""
+        return all(self.single_support_stacks.get(k) for k in SUPPORT_STACKS[1:])
 
 
 class ControllerConfigError(ValueError):
@@ -150,6 +190,16 @@ def validate_config(cfg: DifferentialIkConfig, source: str = "DifferentialIkConf
         parse_stack(cfg.stack, list(cfg.tasks))
     except StackSyntaxError as e:
         raise bad(f"stack: {e}") from None
+    for side, expr in cfg.single_support_stacks.items():
+        if side not in SUPPORT_STACKS[1:]:
+            raise bad(f"single_support_stacks: keys must be 'left' or 'right', got {side!r}")
+        if expr:
+            try:
+                parse_stack(expr, list(cfg.tasks))
+            except StackSyntaxError as e:
+                raise bad(f"single_support_stacks.{side}: {e}") from None
+    if not (np.isfinite(cfg.stack_blend_s) and cfg.stack_blend_s >= 0):
+        raise bad(f"stack_blend_s must be >= 0, got {cfg.stack_blend_s}")
 
 
 def load_controller_config(path: Optional[Path | str] = None) -> DifferentialIkConfig:
@@ -184,6 +234,11 @@ class DifferentialIkController(LeafSystem):
       p_WCoM_ref      (2 or 3, the com task's rows) CoM reference [m]
       v_WCoM_ref      (same) CoM velocity feed-forward [m/s]
       base_ref        (4) base height [m], roll, pitch, yaw [rad] of root_link
+      support_stack   (1) 0 double, 1 left, 2 right support: the stack to run
+      feet_offset     (12) per sole (left, right): dx, dy, dz [m] and a rotation
+                      vector r [rad] (world) moving the sole tasks' references
+                      from their anchors: p = p_anchor + d, R = exp(r) R_anchor
+      feet_offset_rate (12) its rate [m/s, rad/s] (the tasks' feed-forward)
     The kinematics context and the QP warm starts live in this object (caches:
     the active-set result does not depend on them), so one instance serves
     one simulation at a time.
@@ -195,6 +250,7 @@ class DifferentialIkController(LeafSystem):
                       of held ticks (failed solve or bad references), count of
                       levels the active set handed to Clarabel (status_names())
       configuration   (nq) the controller's integrated configuration of `plant`
+      active_stack    (1) the stack the last tick ran (0 double, 1 left, 2 right)
     """
 
     def __init__(self, plant: MultibodyPlant, icub: IcubModel,
@@ -206,25 +262,46 @@ class DifferentialIkController(LeafSystem):
         self.icub = icub
         self.dt = float(cfg.period_s)
         self.kin = RobotKinematics(plant, icub)
-        levels = parse_stack(cfg.stack, list(cfg.tasks))
-        self.tasks: dict[str, Task] = {
-            s.name: _make_task(s.name, cfg.tasks[s.name], self.kin, icub)
-            for lev in levels for s in lev}
-        self.hqp = HierarchicalQp([[(self.tasks[s.name], s.weight) for s in lev] for lev in levels],
-                                  self.kin.num_velocities, np.arange(6, self.kin.num_velocities),
-                                  damping=cfg.damping, solver=cfg.solver)
+        exprs = cfg.support_stack_expressions()
+        parsed = [parse_stack(e, list(cfg.tasks)) for e in exprs]
+        self.tasks: dict[str, Task] = {}
+        for levels in parsed:
+            for lev in levels:
+                for term in lev:
+                    if term.name not in self.tasks:
+                        self.tasks[term.name] = _make_task(term.name, cfg.tasks[term.name],
+                                                           self.kin, icub)
+        # one cascade per distinct stack, built once; hqps[k] runs support_stack k
+        built: dict[str, HierarchicalQp] = {}
+        for e, levels in zip(exprs, parsed):
+            if e not in built:
+                built[e] = HierarchicalQp(
+                    [[(self.tasks[t.name], t.weight) for t in lev] for lev in levels],
+                    self.kin.num_velocities, np.arange(6, self.kin.num_velocities),
+                    damping=cfg.damping, solver=cfg.solver)
+        self.hqps: list[HierarchicalQp] = [built[e] for e in exprs]
+        self.hqp = self.hqps[0]  # double support
+        self._stack_tasks = [{t.name for lev in levels for t in lev} for levels in parsed]
         self.limits = JointLimits.from_model(icub, cfg.joint_limit_gain)
         self._frames = [t for t in self.tasks.values() if isinstance(t, FramePoseTask)]
+        # which sole's offset moves each frame task (-1: none)
+        soles = list(icub.sole_frame_names)
+        self._frame_side = [soles.index(t.frame_name) if t.frame_name in soles else -1
+                            for t in self._frames]
         self._coms = [t for t in self.tasks.values() if isinstance(t, ComTask)]
         self._bases = [t for t in self.tasks.values() if isinstance(t, BaseTask)]
         self._postures = [t for t in self.tasks.values() if isinstance(t, PostureTask)]
-        self._posture_rows = np.unique(np.concatenate(
-            [t.joint_indices for t in self._postures])) if self._postures else np.zeros(0, int)
+        # the joints the posture tasks of each stack use (only those must be finite)
+        self._posture_rows = []
+        for names in self._stack_tasks:
+            rows = [t.joint_indices for t in self._postures if t.name in names]
+            self._posture_rows.append(np.unique(np.concatenate(rows)) if rows
+                                      else np.zeros(0, int))
         com_dim = self._coms[0].dim if self._coms else 2
         self._com_rows = self._coms[0].rows if self._coms else np.arange(2)
         nq, nv = plant.num_positions(), plant.num_velocities()
         self.nq = nq
-        L = self.hqp.num_levels
+        L = max(h.num_levels for h in self.hqps)
         self.num_levels = L
         # anchors: frame poses (quat wxyz, p), p_WCoM (3), base (4), joints (32)
         nf = len(self._frames)
@@ -242,16 +319,29 @@ class DifferentialIkController(LeafSystem):
         self._p_com = self.DeclareVectorInputPort("p_WCoM_ref", com_dim)
         self._v_com = self.DeclareVectorInputPort("v_WCoM_ref", com_dim)
         self._base_ref = self.DeclareVectorInputPort("base_ref", 4)
+        self._support_stack = self.DeclareVectorInputPort("support_stack", 1)
+        self._feet_offset = self.DeclareVectorInputPort("feet_offset", 12)
+        self._feet_offset_rate = self.DeclareVectorInputPort("feet_offset_rate", 12)
 
         self._q_index = self.DeclareDiscreteState(BasicVector(q_default))
         self._cmd_index = self.DeclareDiscreteState(BasicVector(self._hold_command(q_default)))
         self._status_index = self.DeclareDiscreteState(2 * L + 3)
         self._anchor_index = self.DeclareDiscreteState(BasicVector(self._anchors_at(q_default)))
+        # stack switch: [active, previous, t_switch [s], per frame task its
+        # offset from its reference at the switch (rotation vector, p) and
+        # velocity difference (w, v) (12 nf), per joint the same (32 + 32)]
+        self._switch_size = 3 + 12 * nf + 64
+        self._switch_index = self.DeclareDiscreteState(BasicVector(
+            np.concatenate([[0.0, 0.0, -np.inf], np.zeros(12 * nf + 64)])))
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self.dt, 0.0, self._tick)
         self.DeclareStateOutputPort("desired_state", self._cmd_index)
         self.DeclareStateOutputPort("status", self._status_index)
         self.DeclareStateOutputPort("configuration", self._q_index)
+        self.DeclareVectorOutputPort(
+            "active_stack", 1,
+            lambda c, o: o.SetFromVector(c.get_discrete_state(self._switch_index).value()[:1]),
+            prerequisites_of_calc={self.discrete_state_ticket(self._switch_index)})
 
     # ------------------------------------------------------------ helpers
     def status_names(self) -> list[str]:
@@ -276,24 +366,113 @@ class DifferentialIkController(LeafSystem):
         parts += [kin.com_position(), [p_WB[2]], rpy, kin.joint_positions()]
         return np.concatenate(parts)
 
-    def _references(self, context: Context, anchors: np.ndarray) -> bool:
-        """Set every task's reference; False if a used reference is not finite."""
-        key = anchors.tobytes()
-        if key != self._anchor_key:  # the feet poses change only at initialization
-            for i, t in enumerate(self._frames):
-                a = anchors[self._a_frames][7 * i:7 * i + 7]
-                t.set_reference(quat_to_rotation(a[:4]), a[4:])
-            self._anchor_key = key
+    def _blend(self, t: float, switch: np.ndarray) -> tuple[set[str], tuple]:
+        """(tasks blending in, (a, da/dt [1/s], T b, d(T b)/dt)) at time t after
+        the last switch: a task added by a switch tracks its input reference
+        plus a (1 - s) share of its offset at the switch and T b times its
+        velocity difference, s the minimum-jerk 0 -> 1 over T = stack_blend_s
+        and b = tau (1 - tau)^2 (so the reference starts at the task's pose
+        and velocity and reaches its input with both derivatives continuous)."""
+        T = self.config.stack_blend_s
+        tau = (t - switch[2]) / T if T > 0 else np.inf
+        if not tau < 1.0:
+            return set(), (0.0, 0.0, 0.0, 0.0)
+        new = self._stack_tasks[int(switch[0])] - self._stack_tasks[int(switch[1])]
+        tau = max(tau, 0.0)
+        a = 1.0 - tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
+        da = -30 * tau ** 2 * (1 - tau) ** 2 / T
+        b = T * tau * (1 - tau) ** 2
+        db = 1 - 4 * tau + 3 * tau ** 2
+        return new, (a, da, b, db)
+
+    def _frame_references(self, context: Context, anchors: np.ndarray
+                          ) -> Optional[list[tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+        """(R, p, V) of every frame task from its anchor and feet_offset; None
+        if the offsets are not finite."""
+        offsets = self._feet_offset.HasValue(context)
+        off = self._feet_offset.Eval(context) if offsets else np.zeros(12)
+        rate = (self._feet_offset_rate.Eval(context)
+                if self._feet_offset_rate.HasValue(context) else np.zeros(12))
+        if not (np.isfinite(off).all() and np.isfinite(rate).all()):
+            return None
+        out = []
+        for i, t in enumerate(self._frames):
+            a = anchors[self._a_frames][7 * i:7 * i + 7]
+            R, p, V = quat_to_rotation(a[:4]), a[4:].copy(), np.zeros(6)
+            k = self._frame_side[i]
+            if k >= 0 and offsets:
+                d, dr = off[6 * k:6 * k + 6], rate[6 * k:6 * k + 6]
+                R = quat_to_rotation(quat_exp(d[3:])) @ R
+                p = p + d[:3]
+                V = np.concatenate([dr[3:], dr[:3]])
+            out.append((R, p, V))
+        return out
+
+    def _posture_references(self, context: Context, anchors: np.ndarray
+                            ) -> tuple[np.ndarray, Optional[np.ndarray]]:
         q_des = (self._q_desired.Eval(context) if self._q_desired.HasValue(context)
                  else anchors[self._a_q])
         qd_des = (self._q_desired_rate.Eval(context) if self._q_desired_rate.HasValue(context)
                   else None)
-        rows = self._posture_rows
+        return np.asarray(q_des, float), qd_des
+
+    def _switch_record(self, context: Context, anchors: np.ndarray, q: np.ndarray,
+                       v_last: np.ndarray) -> np.ndarray:
+        """The offsets and velocity differences of every task at a switch
+        (see _switch_index), at configuration q with the last velocity v_last."""
+        nf = len(self._frames)
+        rec = np.zeros(12 * nf + 64)
+        kin = self.kin
+        kin.set_positions(q)
+        frames = self._frame_references(context, anchors)
+        if frames is not None:
+            for i, (t, (R_in, p_in, V_in)) in enumerate(zip(self._frames, frames)):
+                R0, p0 = kin.frame_pose(t.frame)
+                V0 = kin.frame_jacobian(t.frame) @ v_last
+                rec[12 * i:12 * i + 12] = np.concatenate(
+                    [rotation_log(R0 @ R_in.T), p0 - p_in, V0 - V_in])
+        q_in, qd_in = self._posture_references(context, anchors)
+        q0 = kin.joint_positions()
+        rec[12 * nf:12 * nf + 32] = np.where(np.isfinite(q_in), q0 - q_in, 0.0)
+        qd = np.zeros(32) if qd_in is None else np.where(np.isfinite(qd_in), qd_in, 0.0)
+        rec[12 * nf + 32:] = v_last[6:] - qd
+        return rec
+
+    def _references(self, context: Context, anchors: np.ndarray,
+                    switch: np.ndarray) -> bool:
+        """Set every task's reference; False if a used reference is not finite."""
+        blending, (a, da, b, db) = self._blend(context.get_time(), switch)
+        rec = switch[3:]
+        nf = len(self._frames)
+        offsets = self._feet_offset.HasValue(context)
+        if offsets or blending or anchors.tobytes() != self._anchor_key:
+            frames = self._frame_references(context, anchors)
+            if frames is None:
+                return False
+            for i, (t, (R, p, V)) in enumerate(zip(self._frames, frames)):
+                if t.name in blending:  # from its pose and velocity at the switch
+                    e, dv = rec[12 * i:12 * i + 6], rec[12 * i + 6:12 * i + 12]
+                    d = a * e + b * dv
+                    R = quat_to_rotation(quat_exp(d[:3])) @ R
+                    p = p + d[3:]
+                    V = V + da * e + db * dv
+                t.set_reference(R, p, V)
+            self._anchor_key = b"" if (offsets or blending) else anchors.tobytes()
+        q_des, qd_des = self._posture_references(context, anchors)
+        active = self._stack_tasks[int(switch[0])]
+        rows = self._posture_rows[int(switch[0])]
         if not np.isfinite(q_des[rows]).all() or (
                 qd_des is not None and not np.isfinite(qd_des[rows]).all()):
             return False
         for t in self._postures:
-            t.set_reference(q_des, qd_des)
+            if t.name not in active:
+                continue
+            if t.name in blending:
+                e, dv = rec[12 * nf:12 * nf + 32], rec[12 * nf + 32:]
+                qd = np.zeros(32) if qd_des is None else qd_des
+                t.set_reference(q_des + a * e + b * dv, qd + da * e + db * dv)
+            else:
+                t.set_reference(q_des, qd_des)
         if self._coms:
             p = (self._p_com.Eval(context) if self._p_com.HasValue(context)
                  else anchors[self._a_com][self._com_rows])
@@ -311,6 +490,15 @@ class DifferentialIkController(LeafSystem):
                 t.set_reference(b)
         return True
 
+    def _requested_stack(self, context: Context, current: int) -> int:
+        """The support_stack input as 0, 1 or 2 (unconnected: 0; not finite: current)."""
+        if not self._support_stack.HasValue(context):
+            return 0
+        k = float(self._support_stack.Eval(context)[0])
+        if not np.isfinite(k):
+            return current
+        return int(min(max(round(k), 0), len(self.hqps) - 1))
+
     # ------------------------------------------------------------ events
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         """Anchor the configuration and the feet at the measured state (the
@@ -323,6 +511,9 @@ class DifferentialIkController(LeafSystem):
         discrete_state.get_mutable_vector(self._cmd_index).SetFromVector(self._hold_command(q0))
         discrete_state.get_mutable_vector(self._status_index).SetZero()
         discrete_state.get_mutable_vector(self._anchor_index).SetFromVector(self._anchors_at(q0))
+        k = self._requested_stack(context, 0)
+        discrete_state.get_mutable_vector(self._switch_index).SetFromVector(np.concatenate(
+            [[k, k, -np.inf], np.zeros(self._switch_size - 3)]))
         return EventStatus.Succeeded()
 
     def _tick(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
@@ -331,6 +522,7 @@ class DifferentialIkController(LeafSystem):
         cmd = context.get_discrete_state(self._cmd_index).value()
         status = context.get_discrete_state(self._status_index).value()
         anchors = context.get_discrete_state(self._anchor_index).value()
+        switch = np.array(context.get_discrete_state(self._switch_index).value())
         L = self.num_levels
         fallbacks = status[2 * L + 1]
         solver_fallbacks = status[2 * L + 2]
@@ -338,18 +530,36 @@ class DifferentialIkController(LeafSystem):
             q = np.array(self._plant_state.Eval(context)[:self.nq])
         else:
             q = np.array(q_own)
-        ok = np.zeros(L)
-        residual = np.full(L, np.nan)
+        active = int(switch[0])
+        k = self._requested_stack(context, active)
+        if k != active and np.isfinite(q).all():
+            # switch: from the configuration and command as they are; the new
+            # cascade starts from the last solution, added tasks blend in
+            hqp_new = self.hqps[k]
+            v_last = self.hqps[active].last_solution
+            if hqp_new is not self.hqps[active]:
+                hqp_new.warm_start(v_last)
+            switch = np.concatenate([[k, active, context.get_time()],
+                                     self._switch_record(context, anchors, q, v_last)])
+            discrete_state.get_mutable_vector(self._switch_index).SetFromVector(switch)
+            active = k
+        hqp = self.hqps[active]
+        ok = np.ones(L)
+        residual = np.zeros(L)
         solved = False
-        if self._references(context, anchors) and np.isfinite(q).all():
+        if self._references(context, anchors, switch) and np.isfinite(q).all():
             kin = self.kin
             kin.set_positions(q)
             lo, hi = self.limits.velocity_bounds(kin.joint_positions(), self.dt)
-            res = self.hqp.solve(kin, lo, hi)
-            ok = res.ok.astype(float)
-            residual = res.residual
+            res = hqp.solve(kin, lo, hi)
+            n = hqp.num_levels
+            ok[:n] = res.ok.astype(float)
+            residual[:n] = res.residual
             solved = res.success
             solver_fallbacks += int(res.fallback.sum())
+        else:
+            ok[:] = 0.0
+            residual[:] = np.nan
         if solved:
             v = res.v
             q_next = self.kin.integrate(q, v, self.dt)
@@ -390,7 +600,7 @@ def MakeKinematicPlant(robot_config=None) -> tuple[MultibodyPlant, IcubModel]:
 
 
 __all__ = [
-    "PAPER_STACK", "ControllerConfigError", "DifferentialIkConfig", "DifferentialIkController",
+    "PAPER_STACK", "SINGLE_SUPPORT_STACKS", "SUPPORT_STACKS", "ControllerConfigError", "DifferentialIkConfig", "DifferentialIkController",
     "IntegrationMode", "MakeKinematicPlant", "TaskConfig", "load_controller_config",
     "paper_tasks", "validate_config",
 ]

@@ -590,6 +590,21 @@ class HierarchicalQp:
         return HierarchicalQp([[(tasks[s.name], s.weight) for s in lev] for lev in levels],
                               num_velocities, bounded, **kwargs)
 
+    @property
+    def last_solution(self) -> np.ndarray:
+        """(n,) the last successful tick's solution (the next tick's start)."""
+        return self._warm.copy()
+
+    def warm_start(self, v: np.ndarray) -> None:
+        """Start the next solve from v (n,), e.g. another cascade's last
+        solution when a controller switches stacks; the working-set guesses
+        of an earlier use are dropped (they belong to another motion)."""
+        v = np.asarray(v, dtype=float)
+        if v.shape == (self.n,) and np.isfinite(v).all():
+            self._warm = v.copy()
+            self._warm_levels[:] = v
+        self._guess = [None] * len(self.levels)
+
     def level_tasks(self, k: int) -> list[Task]:
         return [t for t, _ in self.levels[k]]
 

@@ -204,6 +204,8 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
                         plant.get_desired_state_input_port(icub.model_instance))
         monitor = add_balance_monitor(builder, station, scenario)
         add_pushes(builder, station, scenario)
+        builder.Connect(plant.get_contact_results_output_port(),
+                        phases.GetInputPort("contact_results"))
 
     # every delivered sample, so that each one is checked (issue 9)
     builder.Connect(source.GetOutputPort("human_frames"), mapper.GetInputPort("human_frames"))

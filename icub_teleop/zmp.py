@@ -167,6 +167,13 @@ class ZmpCorrectorConfig:
       difference); < 0 uses margin_m. Sideways the whole-body motion (pelvis
       and trunk roll) drives the real ZMP further past the LIPM's than fore-
       aft, and iCub's soles are only 6 cm wide.
+    single_support_margin_m, single_support_margin_y_m: the margins
+      (fore-aft, sideways [m]) used instead when the `margin_mode` input of
+      the ZmpCorrector says single support (icub_teleop.support_phase: the
+      stance sole and the weight transfers onto it). A 5.4 cm wide sole
+      shrunk by 5.5 cm sideways has no area; single support is only entered
+      once the CoM is over the stance foot and moves slowly, so the smaller
+      sideways margin holds there (README, "Single support").
     capture_constraint: also keep the discrete capture point inside the ZMP
       polygon shrunk by a further capture_margin_m [m] (> 0 so that a CoM
       brought to rest by the constraint can start back inwards).
@@ -184,6 +191,8 @@ class ZmpCorrectorConfig:
     enabled: bool = True
     margin_m: float = 0.04
     margin_y_m: float = 0.055  # lateral (world y) margin [m]; < 0: margin_m
+    single_support_margin_m: float = 0.03  # fore-aft margin in single support [m]
+    single_support_margin_y_m: float = 0.012  # sideways margin in single support [m]
     R_weights: list[float] = field(default_factory=lambda: [1.0, 1.0])
     regularisation_weights: list[float] = field(default_factory=lambda: [1e-4, 2e-4])
     regularisation_target: str = RegularisationTarget.DESIRED_ZMP.value
@@ -227,7 +236,8 @@ class ZmpCorrectorConfig:
                 raise bad(name, f"must be finite and > 0, got {v}")
         if not math.isfinite(self.margin_y_m):
             raise bad("margin_y_m", f"must be finite, got {self.margin_y_m}")
-        for name in ("margin_m", "capture_margin_m", "capture_reset_m"):
+        for name in ("margin_m", "capture_margin_m", "capture_reset_m",
+                     "single_support_margin_m", "single_support_margin_y_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise bad(name, f"must be finite and >= 0, got {v}")
@@ -562,18 +572,23 @@ class ZmpCorrection:
         self.last_error: str = ""
 
     # -- helpers ----------------------------------------------------------
-    def margin_xy(self):
+    def margin_xy(self, single_support: bool = False):
         """margin_m (a disc: every edge in by it) or, with margin_y_m >= 0,
-        (margin_m, margin_y_m) (a box, see polygon.shrink)."""
+        (margin_m, margin_y_m) (a box, see polygon.shrink); with
+        single_support, (single_support_margin_m, single_support_margin_y_m)."""
         c = self.config
+        if single_support:
+            return (c.single_support_margin_m, c.single_support_margin_y_m)
         return c.margin_m if c.margin_y_m < 0 else (c.margin_m, c.margin_y_m)
 
-    def shrunk_polygon(self, polygon: SupportPolygon) -> SupportPolygon:
-        """polygon shrunk by the margins (cached by content)."""
-        key = (polygon.vertices.tobytes(), self.margin_xy())
+    def shrunk_polygon(self, polygon: SupportPolygon,
+                       single_support: bool = False) -> SupportPolygon:
+        """polygon shrunk by the (double or single support) margins, cached by content."""
+        margin = self.margin_xy(single_support)
+        key = (polygon.vertices.tobytes(), margin)
         s = self._shrunk.get(key)
         if s is None:
-            s = shrink(polygon, self.margin_xy())
+            s = shrink(polygon, margin)
             if len(self._shrunk) > 16:
                 self._shrunk.clear()
             self._shrunk[key] = s
@@ -621,8 +636,10 @@ class ZmpCorrection:
 
     # -- the tick ---------------------------------------------------------
     def tick(self, state: CorrectorState, p_WCoM_desired: np.ndarray,
-             com_state_measured: np.ndarray, polygon: SupportPolygon | None) -> CorrectorState:
-        """One controller period; see the module docstring."""
+             com_state_measured: np.ndarray, polygon: SupportPolygon | None,
+             single_support: bool = False) -> CorrectorState:
+        """One controller period; see the module docstring. single_support:
+        shrink the polygon by the single-support margins."""
         cfg = self.config
         T, g = cfg.period_s, cfg.gravity_mps2
         d = np.asarray(p_WCoM_desired, dtype=float).reshape(-1)[:2]
@@ -664,7 +681,7 @@ class ZmpCorrection:
         if polygon is None:
             return self._hold(s, "no support polygon")
         try:
-            P = self.shrunk_polygon(polygon)
+            P = self.shrunk_polygon(polygon, single_support)
         except DegeneratePolygonError as e:
             return self._hold(s, f"support polygon unusable: {e}")
 

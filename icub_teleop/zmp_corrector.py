@@ -58,6 +58,8 @@ class ZmpCorrector(LeafSystem):
         is the LIPM height h.
       support_polygon (abstract SupportPolygon): feet in contact, unshrunk;
         when unconnected, default_polygon is used.
+      margin_mode (1, optional): 0 (or unconnected) shrinks the polygon by the
+        double-support margins, 1 by the single-support ones (config).
     Outputs:
       p_WCoM_corrected (2) [m], v_WCoM_corrected (2) [m/s],
       p_WZmp (2) [m]: the ZMP of the tick (the desired motion's LIPM ZMP in
@@ -77,6 +79,7 @@ class ZmpCorrector(LeafSystem):
         self._measured = self.DeclareVectorInputPort("com_state_measured", 6)
         self._polygon = self.DeclareAbstractInputPort(
             "support_polygon", Value[object](default_polygon))
+        self._margin_mode = self.DeclareVectorInputPort("margin_mode", 1)
         self._xd = self.DeclareDiscreteState(CorrectorState().to_vector())
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self.config.period_s, 0.0, self._tick)
@@ -139,6 +142,8 @@ class ZmpCorrector(LeafSystem):
 
     def _tick(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         d, m, poly = self._read(context)
-        s = self._core.tick(self.get_state(context), d, m, poly)
+        single = (self._margin_mode.HasValue(context)
+                  and float(self._margin_mode.Eval(context)[0]) > 0.5)
+        s = self._core.tick(self.get_state(context), d, m, poly, single_support=single)
         discrete_state.get_mutable_vector(self._xd).SetFromVector(s.to_vector())
         return EventStatus.Succeeded()

@@ -16,6 +16,20 @@ period_s: 0.004
 # sat back over its heels and fell (README, "The paper's experiments").
 # Balance first, then mimicry of the base.
 stack: "(lFoot + rFoot + head) / com / (base + torso + lArm + rArm)"
+# Single support (issue 10), per stance side; the support phase manager
+# (icub_teleop/support_phase.py) picks the stack. The stance foot keeps its
+# contact task; the swing sole gets a hard swing task: flat, above its contact
+# pose by the lift of the retargeted leg (the human's hip/knee/ankle in
+# q_desired, at least a clearance; support_phase.py). The CoM keeps its own
+# level: balance first. With `rows: [rx, ry, z]` on the swing tasks and
+# `+ rLeg` (`+ lLeg`) on the last level, the swing leg's posture would follow
+# the operator's in x, y and yaw too; not the default: the operator's leg
+# moved the robot's foot sideways at up to 10 cm/s, whose reaction pushed the
+# ZMP 2 cm out of the stance sole (README, "Single support").
+single_support_stacks:
+  left: "(lFoot + rSwing + head) / com / (base + torso + lArm + rArm)"
+  right: "(rFoot + lSwing + head) / com / (base + torso + lArm + rArm)"
+stack_blend_s: 1.0         # a task a stack switch adds blends in over this [s] (minimum jerk)
 damping: 1.0e-4            # weight of |v|^2 on every level
 joint_limit_gain: 0.05     # a tick may cover at most this fraction of the way to a limit (80 ms time constant: no jerk at a limit)
 integration: open_loop     # open_loop (own configuration) | measured (from plant_state)
@@ -25,11 +39,16 @@ tasks:
   # feet: each sole held at its pose at the controller's initialization (6D, world)
   lFoot: {type: frame_pose, frame: l_sole, expressed_in: world, gain: 10.0, weight: 1.0}
   rFoot: {type: frame_pose, frame: r_sole, expressed_in: world, gain: 10.0, weight: 1.0}
+  # swing soles (single support): the contact pose raised by the support phase
+  # manager's feet_offset (flat sole, x, y, yaw of the contact pose)
+  lSwing: {type: frame_pose, frame: l_sole, expressed_in: world, gain: 10.0, weight: 1.0}
+  rSwing: {type: frame_pose, frame: r_sole, expressed_in: world, gain: 10.0, weight: 1.0}
   # joint postures: references from q_desired (retargeting mapper), feed-forward q_desired_rate
   head: {type: posture, groups: [head], gain: 20.0, weight: 1.0}
   torso: {type: posture, groups: [torso], gain: 20.0, weight: 1.0}
   lArm: {type: posture, groups: [left_arm], gain: 20.0, weight: 1.0}
   rArm: {type: posture, groups: [right_arm], gain: 20.0, weight: 1.0}
+  # legs: the swing leg's retargeted hip/knee/ankle (single support)
   lLeg: {type: posture, groups: [left_leg], gain: 10.0, weight: 1.0}
   rLeg: {type: posture, groups: [right_leg], gain: 10.0, weight: 1.0}
   # CoM ground projection: p_WCoM_ref / v_WCoM_ref from the ZMP corrector
