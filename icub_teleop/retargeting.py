@@ -324,7 +324,7 @@ class RetargetingConfig:
     rate_max_gap_s: float = 0.05  # q_desired_rate only across frames this close [s]
     rate_hold_s: float = 0.03  # no new good sample for this long: hold [s]
     hold_after_frames: float = 2.5  # ... or this many sample intervals [-]
-    rate_decay_s: float = 0.1  # [s]
+    rate_decay_s: float = 0.2  # [s]
     blend_s: float = 0.5  # [s]
     joint_map: str = ""
     groups: list[str] = field(default_factory=lambda: list(GROUPS))
@@ -514,6 +514,7 @@ class RobotTargets:
     support: both sole rectangles' hull (world xy) at the start posture.
     ground_z: height of the soles [m].
     p_WCoM_start: (3,) robot CoM at the start posture [m].
+    v_limit: (32,) commanded joint speed limits [rad/s] (None: unknown).
     """
 
     q_start: np.ndarray
@@ -525,6 +526,7 @@ class RobotTargets:
     support: polygon.SupportPolygon
     p_WCoM_start: np.ndarray
     ground_z: float = 0.0
+    v_limit: Optional[np.ndarray] = None
 
     @property
     def base_height(self) -> float:
@@ -553,7 +555,7 @@ class RobotTargets:
             p_WB_start=X_WB.translation().copy(), p_WSoles=soles,
             support=polygon.convex_hull(np.array(corners)[:, :2]),
             p_WCoM_start=plant.CalcCenterOfMassPositionInWorld(ctx),
-            ground_z=float(np.mean(soles[:, 2])))
+            ground_z=float(np.mean(soles[:, 2])), v_limit=icub.v_limit.copy())
 
 
 @dataclass(frozen=True)
@@ -975,10 +977,12 @@ class Retargeter:
         if reason:
             return self._reject(dataclasses.replace(state, **seen), reason, problem)
         interval = state.frame_interval_s
-        if state.last_good is not None and state.rejected_since_good == 0:
+        if state.last_good is not None:
             dt = float(frame.t) - float(state.last_good.t)
-            if 0.0 < dt <= self.config.rate_max_gap_s:  # consecutive samples only
-                interval = dt if not math.isfinite(interval) else 0.9 * interval + 0.1 * dt
+            di = _index_step(frame, state.last_good)
+            if di > 0 and 0.0 < dt <= self.config.rate_max_gap_s:  # per sample, no gaps
+                dt = dt / di
+                interval = dt if not math.isfinite(interval) else 0.95 * interval + 0.05 * dt
         return dataclasses.replace(
             state, start=start, output=out, contact=contact,
             clamp_counts=state.clamp_counts + clamped, frames_mapped=state.frames_mapped + 1,
@@ -1045,13 +1049,20 @@ class Retargeter:
         lift = lift - lift.min()
         contact = update_contact(state.contact, cfg.contact, float(frame.t), feet, lift,
                                  frame.foot_contacts)
-        # q_desired_rate: the finite difference over the frames' own time
-        # stamps since the last mapped frame (zero on the first frame and
-        # after a gap; kept when the time stamps restart, e.g. the sender did)
+        # q_desired_rate: the finite difference since the last mapped frame
+        # over the frames' time stamps (zero on the first frame and after a
+        # gap; kept when the time stamps restart, e.g. the sender did). A
+        # stream's time codes have 1 ms resolution (4 or 5 ms apart at 240 Hz):
+        # when they agree with it, the sample-counter step times the estimated
+        # sample interval is used instead (no +-12 % rate jitter).
         rate = np.zeros_like(q_c)
         prev = state.last_good
         dt = None if prev is None else float(frame.t) - float(prev.t)
         if state.frames_mapped > 0 and dt is not None:
+            di = _index_step(frame, prev)
+            T = state.frame_interval_s
+            if di > 0 and math.isfinite(T) and abs(dt - di * T) <= _TIME_CODE_RESOLUTION_S:
+                dt = di * T
             if 0.0 < dt <= cfg.rate_max_gap_s:
                 rate = (q_c - state.output.q_desired) / dt
             elif dt <= 0.0:
@@ -1138,6 +1149,10 @@ class SmootherState:
     t_blend: float = 0.0
     blend_s: float = 0.0
     t_refs: float = 0.0  # the time refs stand for (tracking: the target's mapping time)
+    clock_ratio: float = 1.0  # stream seconds per tick second (live, see ReferenceSmoother)
+    clock_estimate: float = 1.0
+    clock_ref: Optional[tuple] = None  # (tick time, frame time) of the estimate's start
+    clock_updates: int = 0
     holds: int = 0
     blends: int = 0
     weight: float = 1.0
@@ -1151,6 +1166,9 @@ class ReferenceSmoother:
     (see the module docstring): `tick(state, now, target, since_good_s,
     hold_after_s, resumed)` once per mapper tick.
 
+    - Tracking: q_desired moves on from the latest target at its rate
+      until the next sample (first-order hold: no staircase between
+      samples, none when samples arrive irregularly).
     - Interrupted (no good sample for hold_after_s): HOLD. q_desired coasts
       from the last references, its rate ramping to zero over decay_s [s];
       CoM and base hold.
@@ -1165,15 +1183,62 @@ class ReferenceSmoother:
       smaller one faster with the same peak acceleration), so that an
       accepted step never jumps and a dropped sample costs no lag.
 
+    - clock_compensation (live): the target's rate is per second of the
+      stream's time codes; when the simulation runs slower than real time
+      the operator moves faster in simulated time. The ratio of stream time
+      to tick time is measured over >= CLOCK_BASELINE_S between good samples
+      and the rate (and its first-order hold) scaled by it, the ratio
+      slewing by at most CLOCK_SLEW per tick (1 at real time; replay: 1).
+
+    - A blend lasts longer when its offset would otherwise need more than
+      BLEND_SPEED_FRACTION of a joint's speed limit v_limit (the quintic's
+      peak rate is 1.875 offset / length).
+
     q_lower, q_upper: (32,) commanded range [rad]; step_rad: the one-sample
-    joint jump bound [rad] (SampleChecks.max_joint_step_deg).
+    joint jump bound [rad] (SampleChecks.max_joint_step_deg); v_limit: (32,)
+    joint speed limits [rad/s] or None.
     """
 
+    CLOCK_BASELINE_S = 0.25
+    CLOCK_SLEW = 0.005
+    BLEND_SPEED_FRACTION = 0.5
+
     def __init__(self, q_lower: np.ndarray, q_upper: np.ndarray, decay_s: float,
-                 blend_s: float, step_rad: float = math.radians(30.0)) -> None:
+                 blend_s: float, step_rad: float = math.radians(30.0),
+                 clock_compensation: bool = False,
+                 v_limit: Optional[np.ndarray] = None) -> None:
         self.q_lower, self.q_upper = np.asarray(q_lower), np.asarray(q_upper)
         self.decay_s, self.blend_s = float(decay_s), float(blend_s)
         self.step_rad = float(step_rad)
+        self.clock_compensation = bool(clock_compensation)
+        self.v_limit = None if v_limit is None else np.asarray(v_limit, dtype=float)
+
+    def _blend_length(self, nominal_s: float, offset: np.ndarray) -> float:
+        """nominal_s [s], or longer so that offset (32,) [rad] blends in
+        within BLEND_SPEED_FRACTION of the speed limits."""
+        if self.v_limit is None or nominal_s <= 0.0:
+            return nominal_s
+        need = 1.875 * np.abs(offset) / (self.BLEND_SPEED_FRACTION * self.v_limit)
+        return max(nominal_s, float(np.max(need)))
+
+    def _clock(self, st: SmootherState, now: float, t_target: float,
+               frame_t: float) -> SmootherState:
+        """Update the stream-to-tick clock ratio (when a good sample was
+        mapped this tick) and slew the ratio used towards the estimate."""
+        est, ref, n = st.clock_estimate, st.clock_ref, st.clock_updates
+        if t_target == now and math.isfinite(frame_t):
+            if ref is None or frame_t < ref[1] or now < ref[0]:  # start, restarted time base
+                ref = (now, frame_t)
+            elif now - ref[0] >= self.CLOCK_BASELINE_S:
+                r = (frame_t - ref[1]) / (now - ref[0])
+                if 0.1 <= r <= 10.0:
+                    est = r if n == 0 else 0.7 * est + 0.3 * r
+                    n += 1
+                ref = (now, frame_t)
+        ratio = st.clock_ratio + float(np.clip(est - st.clock_ratio, -self.CLOCK_SLEW,
+                                               self.CLOCK_SLEW))
+        return dataclasses.replace(st, clock_ratio=ratio, clock_estimate=est, clock_ref=ref,
+                                   clock_updates=n)
 
     def initial_state(self, out: RetargetingOutput) -> SmootherState:
         return SmootherState(CommandedReferences.of(out))
@@ -1192,53 +1257,86 @@ class ReferenceSmoother:
                                    com0=refs.p_WCoM_desired, base0=refs.base_ref,
                                    t_coast=now, **changes)
 
+    def _moving(self, st: SmootherState, target: RetargetingOutput, t_target: float,
+                now: float) -> CommandedReferences:
+        """The target moved on at its rate (in tick time: times the clock
+        ratio) since it was mapped (first-order hold; the tick never sees
+        more than hold_after_s of it)."""
+        x = CommandedReferences.of(target)
+        v = x.q_desired_rate * st.clock_ratio
+        q = x.q_desired + v * max(0.0, now - t_target)
+        qc = np.clip(q, self.q_lower, self.q_upper)
+        return dataclasses.replace(x, q_desired=qc, q_desired_rate=np.where(qc == q, v, 0.0))
+
     def tick(self, st: SmootherState, now: float, target: RetargetingOutput,
-             t_target: float, hold_after_s: float, resumed: bool) -> SmootherState:
+             t_target: float, hold_after_s: float, resumed: bool,
+             blend_first: bool = False, frame_t: float = math.nan) -> SmootherState:
         """One tick at time now [s]. target: the retargeter's latest output,
-        mapped at t_target [s] (-inf: no good sample yet); resumed: a good
-        sample came after rejected ones this tick."""
+        mapped at t_target [s] (-inf: no good sample yet) from a sample time
+        stamped frame_t [s]; resumed: a good sample came after rejected ones
+        this tick; blend_first: the first good sample blends in from the
+        initial references (a live start, the operator may be moving)
+        instead of being taken at once."""
+        if self.clock_compensation:
+            st = self._clock(st, now, t_target, frame_t)
         interrupted = now - t_target > hold_after_s
         mode = st.mode
         if mode == WAIT:
             if interrupted:
                 return st
-            return dataclasses.replace(st, refs=CommandedReferences.of(target), mode=TRACK,
-                                       weight=0.0, t_refs=t_target)
+            if blend_first:
+                st = self._hold_from(st, st.refs, now, mode=HOLD, decay_s=self.decay_s)
+                mode = HOLD
+            else:
+                return dataclasses.replace(st, refs=self._moving(st, target, t_target, now),
+                                           mode=TRACK, weight=0.0, t_refs=now)
         if interrupted:
-            if mode != HOLD:  # from the references sent last
-                st = self._hold_from(st, st.refs, now, mode=HOLD, holds=st.holds + 1,
-                                     decay_s=self.decay_s)
+            if mode != HOLD:  # from the references sent last, moving on from then
+                st = self._hold_from(st, st.refs, min(st.t_refs, now), mode=HOLD,
+                                     holds=st.holds + 1, decay_s=self.decay_s)
             return dataclasses.replace(st, refs=self._held(st, now), weight=1.0, t_refs=now)
         if mode == HOLD:  # good samples again: blend from the held trajectory
-            st = dataclasses.replace(st, mode=BLEND, t_blend=now, blend_s=self.blend_s,
-                                     blends=st.blends + 1)
+            offset = self._moving(st, target, t_target, now).q_desired \
+                - self._held(st, now).q_desired
+            st = dataclasses.replace(st, mode=BLEND, t_blend=now, blends=st.blends + 1,
+                                     blend_s=self._blend_length(self.blend_s, offset))
         elif resumed:  # after rejected samples: from the last references, extrapolated
             st = self._hold_from(st, st.refs, st.t_refs, mode=BLEND, t_blend=now,
                                  decay_s=math.inf, blends=st.blends + 1)
-            offset = float(np.max(np.abs(target.q_desired - self._held(st, now).q_desired)))
-            st = dataclasses.replace(
-                st, blend_s=self.blend_s * math.sqrt(min(1.0, offset / self.step_rad)))
+            offset = self._moving(st, target, t_target, now).q_desired \
+                - self._held(st, now).q_desired
+            e = float(np.max(np.abs(offset)))
+            st = dataclasses.replace(st, blend_s=self._blend_length(
+                self.blend_s * math.sqrt(min(1.0, e / self.step_rad)), offset))
         if st.mode == BLEND:
             s = (now - st.t_blend) / st.blend_s if st.blend_s > 0 else 1.0
             if s < 1.0:
                 h = self._held(st, now)
                 w = 1.0 - smootherstep(s)
                 dw = -smootherstep_slope(s) / st.blend_s
-                x = CommandedReferences.of(target)
+                x = self._moving(st, target, t_target, now)
                 q = w * h.q_desired + (1.0 - w) * x.q_desired
-                # the weight's rate acts on the offset to the target moving
-                # on at its rate between samples (not its zero-order hold)
-                x_moving = x.q_desired + x.q_desired_rate * max(0.0, now - t_target)
                 v = (w * h.q_desired_rate + (1.0 - w) * x.q_desired_rate
-                     + dw * (h.q_desired - x_moving))
+                     + dw * (h.q_desired - x.q_desired))
                 refs = CommandedReferences(
                     np.clip(q, self.q_lower, self.q_upper), v,
                     w * h.p_WCoM_desired + (1.0 - w) * x.p_WCoM_desired,
                     w * h.base_ref + (1.0 - w) * x.base_ref)
                 return dataclasses.replace(st, refs=refs, weight=w, t_refs=now)
             st = dataclasses.replace(st, mode=TRACK)
-        return dataclasses.replace(st, refs=CommandedReferences.of(target), weight=0.0,
-                                   t_refs=t_target)
+        return dataclasses.replace(st, refs=self._moving(st, target, t_target, now), weight=0.0,
+                                   t_refs=now)
+
+
+_TIME_CODE_RESOLUTION_S = 1.0e-3 + 1e-9  # MVN stream header time code: ms
+
+
+def _index_step(frame: HumanFrame, prev: HumanFrame) -> int:
+    """Sample-counter (index) step from prev to frame; <= 0 when unknown."""
+    try:
+        return int(frame.index) - int(prev.index)
+    except (TypeError, ValueError, OverflowError):
+        return 0
 
 
 def _frame_key(frame) -> Optional[tuple]:

@@ -101,8 +101,10 @@ class RetargetingMapper(LeafSystem):
         LeafSystem.__init__(self)
         self.retargeter = Retargeter(robot, config, joint_map, human_start)
         self.config = cfg = self.retargeter.config
+        live = human_start is None  # a stream: no calibration, its own clock
         self.smoother = ReferenceSmoother(robot.q_lower, robot.q_upper, cfg.rate_decay_s,
-                                          cfg.blend_s, math.radians(cfg.checks.max_joint_step_deg))
+                                          cfg.blend_s, math.radians(cfg.checks.max_joint_step_deg),
+                                          clock_compensation=live, v_limit=robot.v_limit)
         self._frame_port = self.DeclareAbstractInputPort("human_frame", AbstractValue.Make(None))
         self._frames_port = self.DeclareAbstractInputPort("human_frames", AbstractValue.Make(()))
         initial = self.retargeter.initial_state()
@@ -192,8 +194,11 @@ class RetargetingMapper(LeafSystem):
         if new is not current:
             state.get_mutable_abstract_state(self._state_index).set_value(new)
         t_good = new.good_now if math.isfinite(new.good_now) else -math.inf
+        frame_t = float(new.last_good.t) if new.last_good is not None else math.nan
         smoothed = self.smoother.tick(self.smoother_state(context), now, new.output, t_good,
-                                      self.hold_after_s(new), resumed)
+                                      self.hold_after_s(new), resumed,
+                                      blend_first=self.retargeter.human_start is None,
+                                      frame_t=frame_t)
         state.get_mutable_abstract_state(self._smoother_index).set_value(smoothed)
 
 

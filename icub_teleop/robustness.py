@@ -64,32 +64,40 @@ def velocity_steps(q_cmd: np.ndarray) -> np.ndarray:
     return np.abs(np.diff(v, axis=0)) if v.shape[0] > 1 else np.zeros((0, 32))
 
 
-def input_events(signals: dict) -> list[tuple[str, float]]:
-    """[(kind, t [s])] from the mapper's logged input_status: "interruption"
-    where the references start to hold, "resume" where they start to blend
-    back in after a hold."""
+def input_events(signals: dict) -> list[tuple[str, float, float]]:
+    """[(kind, start [s], end [s])] from the mapper's logged input_status:
+    "interruption" spans a hold of the references (no good sample), "resume"
+    the blend back in that follows it."""
     st = signals.get("mapper_input")
     if st is None or st.shape[1] < 2:
         return []
     mode = st[INPUT_MODE].astype(int)
     t = signals["mapper_input.t"]
-    out = []
-    for k in range(1, mode.size):
+    out: list[tuple[str, float, float]] = []
+    k, n = 1, mode.size
+    while k < n:
         if mode[k] == HOLD and mode[k - 1] != HOLD:
-            out.append(("interruption", float(t[k])))
-        elif mode[k] != HOLD and mode[k - 1] == HOLD:
-            out.append(("resume", float(t[k])))
+            j = k
+            while j + 1 < n and mode[j + 1] == HOLD:
+                j += 1
+            out.append(("interruption", float(t[k]), float(t[j])))
+            if j + 1 < n:  # the blend back in (none when the run ends holding)
+                b = j + 1
+                while b + 1 < n and mode[b + 1] == BLEND:
+                    b += 1
+                out.append(("resume", float(t[j + 1]), float(t[b])))
+            k = j + 1
+        else:
+            k += 1
     return out
 
 
 def command_summary(signals: dict, q_lower: np.ndarray, q_upper: np.ndarray,
                     v_limit: np.ndarray, config: SafetyConfig,
-                    joint_names: Optional[list[str]] = None,
-                    event_window_s: float = 0.6) -> dict:
+                    joint_names: Optional[list[str]] = None) -> dict:
     """The safety envelope of the commands sent to the robot (see module).
-    The velocity steps are reported over the whole run and around the
-    input events (input_events): from 50 ms before each to event_window_s
-    [s] after it (the ramp-down or the blend)."""
+    The velocity steps are reported over the whole run and over each input
+    event (input_events; an interruption from 50 ms before it starts)."""
     q_cmd = np.asarray(signals["q_cmd"], dtype=float)
     t = np.asarray(signals["q_cmd.t"], dtype=float)
     q, v = q_cmd[:32].T, q_cmd[32:64].T
@@ -112,10 +120,12 @@ def command_summary(signals: dict, q_lower: np.ndarray, q_upper: np.ndarray,
         out["max_velocity_step_at_s"] = float(t[k + 1])
         out["max_velocity_step_joint"] = joint_names[j] if joint_names else int(j)
     events = []
-    for kind, te in input_events(signals):
-        sel = (t[1:] >= te - 0.05) & (t[1:] <= te + event_window_s)
+    for kind, t0, t1 in input_events(signals):
+        lead = 0.05 if kind == "interruption" else 0.0
+        sel = (t[1:] >= t0 - lead) & (t[1:] <= t1)
         step = float(steps[sel].max()) if steps.size and sel.any() else 0.0
-        events.append({"kind": kind, "t": te, "max_velocity_step_rad_s": step})
+        events.append({"kind": kind, "start_s": t0, "end_s": t1,
+                       "max_velocity_step_rad_s": step})
     out["input_events"] = events
     out["max_velocity_step_at_input_events_rad_s"] = max(
         (e["max_velocity_step_rad_s"] for e in events), default=None)

@@ -307,10 +307,8 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
         t = signals["q_cmd.t"]
         reached = (float(t[-1]) if t.size else 0.0) - max(sc.motion.hold_start_s, 0.0)
         out["input"].update(input_summary(signals, source, until_s=reached))
-        rc = sc.retargeting
-        out["command"] = command_summary(
-            signals, icub.q_lower, icub.q_upper, icub.v_limit, sc.safety, list(JOINT_NAMES),
-            event_window_s=max(rc.rate_decay_s, rc.blend_s) + 0.1)
+        out["command"] = command_summary(signals, icub.q_lower, icub.q_upper, icub.v_limit,
+                                         sc.safety, list(JOINT_NAMES))
         return out
 
     extras = {"plots": plots, "progress": progress, "systems": systems,

@@ -611,9 +611,10 @@ def test_mapper_ticks_at_its_configured_period(targets, period):
 
 
 def test_mapper_outputs_are_latched_not_recomputed_per_eval(targets):
-    # live: no start yet (taken from the first frame, without confirmation)
+    # live: no start yet (taken from the first frame, without confirmation,
+    # and not blended in: time does not advance here)
     mapper = RetargetingMapper(
-        targets, RetargetingConfig(checks=SampleChecks(confirm_start=False)), None)
+        targets, RetargetingConfig(checks=SampleChecks(confirm_start=False), blend_s=0.0), None)
     ctx = mapper.CreateDefaultContext()
     port = mapper.GetInputPort("human_frame")
     q_port = mapper.GetOutputPort("q_desired")
