@@ -1,8 +1,10 @@
 """Controller tick benchmark: the paper's stack on iCub, ours against pink.
 
-Ours: DifferentialIkController (models/controller.yaml), the two-level HQP
-`(lFoot + rFoot + head) / (com + base + torso + lArm + rArm)` with joint
-position and velocity limits on both levels, ticking in a Drake Simulator
+Ours: DifferentialIkController (models/controller.yaml), its stack (the
+paper's with the CoM on its own level,
+`(lFoot + rFoot + head) / com / (base + torso + lArm + rArm)`; run_ours(...,
+stack=PAPER_STACK) runs the paper's two levels) with joint position and
+velocity limits on every level, ticking in a Drake Simulator
 with smooth upper-body joint references (torso, neck, arms; feet, CoM and
 base held), integrating its own configuration (open loop, as in the
 closed-loop diagram). Per tick: the whole LeafSystem update (its own timer,
@@ -27,6 +29,7 @@ import logging
 import json
 import time
 from dataclasses import replace
+from typing import Optional
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -97,12 +100,16 @@ def stats(x) -> dict:
             "max": float(x.max()), "n": int(x.size)}
 
 
-def run_ours(solver: str, ticks: int, overshoot: float = 0.0) -> dict:
+def run_ours(solver: str, ticks: int, overshoot: float = 0.0,
+             stack: Optional[str] = None) -> dict:
     """The LeafSystem ticking in a Simulator; its status' tick_ms; then the
     stages of the same cascade re-solved outside the system on the logged
-    configurations (same tasks, same references)."""
+    configurations (same tasks, same references). stack: a stack expression
+    over controller.yaml's tasks (default: its own)."""
     plant, icub = MakeKinematicPlant()
     cfg = replace(load_controller_config(), solver=solver)
+    if stack is not None:
+        cfg = replace(cfg, stack=stack)
     builder = DiagramBuilder()
     ctrl = builder.AddSystem(DifferentialIkController(plant, icub, cfg))
     names = joint_groups()
@@ -137,8 +144,8 @@ def run_ours(solver: str, ticks: int, overshoot: float = 0.0) -> dict:
     q_cmd = ctrl.GetOutputPort("desired_state").Eval(cctx)[:32]
     q_ref = ref.at(sim.get_context().get_time())[0]
     # stages, on the same configurations and references
-    hqp, kin = ctrl.hqp, ctrl.kin
-    jac, lev, total = [], [[] for _ in range(L)], []
+    hqp, kin = ctrl.hqp, ctrl.kin  # the (double-support) cascade the ticks ran
+    jac, lev, total = [], [[] for _ in range(hqp.num_levels)], []
     for k in range(1, len(configs)):
         q, t = configs[k], k * cfg.period_s
         qr, qdr = ref.at(t)
@@ -150,10 +157,11 @@ def run_ours(solver: str, ticks: int, overshoot: float = 0.0) -> dict:
         res = hqp.solve(kin, lo, hi)
         total.append((time.perf_counter() - t0) * 1e3)
         jac.append(res.jacobian_ms)
-        for i in range(L):
+        for i in range(hqp.num_levels):
             lev[i].append(res.level_ms[i])
     return {
         "solver": solver,
+        "stack": cfg.stack,
         "tick_ms": stats(tick_ms[2:]),  # the first two: initialization and warm-up
         "sim_step_ms": stats(wall[2:]),
         "hqp_ms": stats(total[1:]),

@@ -28,7 +28,9 @@ def _add_run(sub):
     p.add_argument("--no-zmp-correction", action="store_true",
                    help="disable the ZMP correction (pass-through), for ablations")
     p.add_argument("--kinematic", action="store_true",
-                   help="no physics: integrate the controller's own model (fast retargeting)")
+                   help="no physics: integrate the controller's own model (fast retargeting: "
+                        "a plain loop at the recording's rate; with --meshcat the kinematic "
+                        "diagram, to watch it)")
     p.add_argument("--fault", default=None,
                    help="inject faults into the replayed source, e.g. nan=0.01,jump=0.005")
     p.add_argument("--start", type=float, default=None,
@@ -87,7 +89,22 @@ def _add_bench(sub):
     p.add_argument("--out", default=None, help="report path (default logs/bench-<UTC>.json)")
     p.add_argument("--only", default=None, help="comma-separated benchmark names")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
-    p.set_defaults(func="benchmarks.__main__:cli_bench")
+    p.add_argument("--markdown", default=None, help="also write the table as markdown here")
+    p.set_defaults(func="icub_teleop.cli:_bench")
+
+
+def _bench(args) -> int:
+    """`icub-teleop bench`: benchmarks/__main__.py of the source checkout
+    (not part of the installed package)."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    if not (root / "benchmarks" / "__main__.py").is_file():
+        raise UserError("the benchmarks come with the source checkout (benchmarks/), "
+                        f"not found next to {Path(__file__).parent}")
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    return _resolve("benchmarks.__main__:cli_bench")(args)
 
 
 def make_parser() -> argparse.ArgumentParser:

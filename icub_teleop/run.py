@@ -197,7 +197,16 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
                  meshcat: Optional[Meshcat] = None, record_html: Optional[bool] = None,
                  progress: bool = True, build: Optional[Callable] = None) -> dict:
     """Build, simulate for scenario.duration_s and write the run folder.
-    Returns the summary (also written to summary.json)."""
+    Returns the summary (also written to summary.json). A kinematic replay
+    without meshcat (and without a custom `build`) runs the kinematic fast
+    path instead (icub_teleop.kinematic.run_kinematic)."""
+    if (build is None and scenario.kinematic and scenario.mode == "teleop"
+            and not scenario.motion.is_live and meshcat is None):
+        # no physics and nothing to watch live: the kinematic fast path (a
+        # plain loop at the recording's rate; the diagram draws with --meshcat)
+        from .kinematic import run_kinematic
+
+        return run_kinematic(scenario, out_dir, record_html=record_html, progress=progress)
     out_dir = Path(out_dir) if out_dir else default_run_dir(scenario.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out_dir / "scenario.yaml", yaml_dump_typed(scenario).encode())
