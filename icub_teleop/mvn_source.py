@@ -17,7 +17,9 @@ Output ports
 
 The sample is latched into abstract state by a periodic unrestricted update
 every `period_s` (and at initialisation), so both outputs are consistent
-within a tick and nothing is recomputed per Eval.
+within a tick and nothing is recomputed per Eval. Live mode latches
+`latch_lead_s` before each multiple of the period: a consumer ticking on the
+multiples (the mapper) then maps a sample in the same tick, not one later.
 
 Modes
 - replay: simulation time t plays the motion from its first sample, with a
@@ -62,6 +64,11 @@ class MvnSourceConfig:
     period_s: latch period [s].
     host, port: UDP address to listen on (live); port 0 = ephemeral.
     character_id: the suit to accept (live); None = the first one seen.
+    latch_lead_s: live mode latches this long [s] before each multiple of
+      period_s, so that the mapper ticking on those multiples reads a sample
+      at most this old instead of up to a period old (the latch at the tick
+      itself is only seen by the mapper's next tick: +1 period of latency);
+      0: on the multiples. Replay always latches on them.
     """
 
     mode: str = "replay"
@@ -70,6 +77,7 @@ class MvnSourceConfig:
     host: str = "127.0.0.1"
     port: int = DEFAULT_PORT
     character_id: Optional[int] = None
+    latch_lead_s: float = 0.0005
 
     def validate(self) -> None:
         if self.mode not in MODES:
@@ -78,6 +86,9 @@ class MvnSourceConfig:
             raise ValueError(f"MvnSourceConfig.timeout_s must be > 0, got {self.timeout_s}")
         if not (self.period_s > 0 and math.isfinite(self.period_s)):
             raise ValueError(f"MvnSourceConfig.period_s must be > 0, got {self.period_s}")
+        if not (0.0 <= self.latch_lead_s < self.period_s):
+            raise ValueError(f"MvnSourceConfig.latch_lead_s must be in [0, period_s), got "
+                             f"{self.latch_lead_s}")
 
 
 @dataclass(frozen=True)
@@ -138,7 +149,9 @@ class MvnSource(LeafSystem):
         self.DeclareVectorOutputPort("status", STATUS_SIZE, self._calc_status,
                                      prerequisites_of_calc=ticket)
         self.DeclareInitializationUnrestrictedUpdateEvent(self._latch)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(config.period_s, 0.0, self._latch)
+        lead = config.latch_lead_s if config.mode == "live" else 0.0
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            config.period_s, config.period_s - lead if lead > 0 else 0.0, self._latch)
 
     @property
     def receiver(self):

@@ -163,7 +163,8 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
         host, port = _live_address(scenario.motion.source)
         src_cfg = MvnSourceConfig(mode="live", timeout_s=src_cfg.timeout_s,
                                   period_s=src_cfg.period_s, host=host, port=port,
-                                  character_id=src_cfg.character_id)
+                                  character_id=src_cfg.character_id,
+                                  latch_lead_s=src_cfg.latch_lead_s)
         source = builder.AddSystem(MvnSource(src_cfg))
         import sys
 
