@@ -433,7 +433,7 @@ def human_frames(draw, t0: float = 0.0):
     N-pose, wild (any float, NaN and inf included), or not frames at all."""
     frames = []
     for k in range(draw(st.integers(0, 3))):
-        kind = draw(st.sampled_from(["near", "near", "near", "wild", "junk"]))
+        kind = draw(st.sampled_from(["near", "near", "near", "off", "wild", "junk"]))
         t = draw(st.one_of(st.floats(t0, t0 + 0.05), ANY))
         index = draw(st.integers(-3, 10**6))
         if kind == "junk":
@@ -442,11 +442,12 @@ def human_frames(draw, t0: float = 0.0):
             frames.append(HumanFrame(
                 t=t, joint_angles=draw(_arr((22, 3), ANY)), p_WS=draw(_arr((23, 3), ANY)),
                 quat_WS=draw(_arr((23, 4), ANY)), p_WCoM=draw(_arr(3, ANY)), index=index))
-        else:
+        else:  # near: passes the checks (mapped); off: jumps and far segments
+            a, p, c = (0.1, 0.02, 0.3) if kind == "near" else (1.5, 1.5, 1.5)
             frames.append(HumanFrame(
-                t=t, joint_angles=NPOSE.joint_angles + draw(_arr((22, 3), st.floats(-1, 1))),
-                p_WS=NPOSE.p_WS + draw(_arr((23, 3), st.floats(-0.3, 0.3))),
-                quat_WS=NPOSE.quat_WS, p_WCoM=NPOSE.p_WCoM + draw(_arr(3, st.floats(-1, 1))),
+                t=t, joint_angles=NPOSE.joint_angles + draw(_arr((22, 3), st.floats(-a, a))),
+                p_WS=NPOSE.p_WS + draw(_arr((23, 3), st.floats(-p, p))),
+                quat_WS=NPOSE.quat_WS, p_WCoM=NPOSE.p_WCoM + draw(_arr(3, st.floats(-c, c))),
                 index=index))
     return tuple(frames)
 
@@ -520,6 +521,23 @@ def test_arbitrary_human_frames_never_escape_and_every_command_is_safe(
         assert np.all(np.abs(cmd[32:]) <= icub.v_limit)
         counts = chain.out(chain.mapper, "rejections")
         assert np.all(counts >= 0) and len(counts) == len(REJECTION_REASONS)
+
+
+def test_near_frames_of_the_property_test_are_mapped(chains):
+    """The "near" frames of the strategy pass the checks (the property test
+    exercises the mapping, not only the rejection)."""
+    rng = np.random.default_rng(0)
+    chain = chains[True]
+    before = chain.out(chain.mapper, "status")[0]
+    t0 = 1000.0
+    for k in range(20):
+        f = HumanFrame(t=t0 + k / 240,
+                       joint_angles=NPOSE.joint_angles + rng.uniform(-0.1, 0.1, (22, 3)),
+                       p_WS=NPOSE.p_WS + rng.uniform(-0.02, 0.02, (23, 3)),
+                       quat_WS=NPOSE.quat_WS, p_WCoM=NPOSE.p_WCoM + rng.uniform(-0.3, 0.3, 3),
+                       index=10**7 + k)
+        chain.tick((f,))
+    assert chain.out(chain.mapper, "status")[0] - before >= 18
 
 
 # ------------------------------------------------------------ atomic writes
