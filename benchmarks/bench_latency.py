@@ -53,9 +53,12 @@ def _wrap(cls, name: str, record):
     return f
 
 
-def live_run(run_s: float, warmup_s: float, latch_lead_s: float | None = None) -> dict:
+def live_run(run_s: float, warmup_s: float, latch_lead_s: float | None = None,
+             kinematic: bool = False) -> dict:
     """One live run; latch_lead_s sets mvn_source.latch_lead_s when the
-    config has it (None: the scenario's)."""
+    config has it (None: the scenario's); kinematic: no plant (the
+    controller integrates its own model), so that the simulation keeps up
+    with real time on a loaded machine."""
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
     from icub_teleop.diff_ik_controller import DifferentialIkController
@@ -69,6 +72,7 @@ def live_run(run_s: float, warmup_s: float, latch_lead_s: float | None = None) -
     sc.mvn_source.port = port
     sc.duration_s = run_s
     sc.log.replay_html = False
+    sc.kinematic = kinematic
     if latch_lead_s is not None:
         if not hasattr(sc.mvn_source, "latch_lead_s"):
             return {"skipped": "MvnSourceConfig has no latch_lead_s"}
@@ -136,7 +140,7 @@ def live_run(run_s: float, warmup_s: float, latch_lead_s: float | None = None) -
         proc.append(tick_end[t] - arrival)
     for counter, (clock, arrival) in arrivals.items():
         udp.append(_day_diff(arrival, clock))
-    return {"latch_lead_s": latch_lead_s, "run_s": run_s, "wall_s": wall,
+    return {"latch_lead_s": latch_lead_s, "kinematic": kinematic, "run_s": run_s, "wall_s": wall,
             "rtf": run_s / wall, "samples_received": len(arrivals), "samples_used": len(used),
             "samples_not_used": len([c for c in arrivals if c not in used]),
             "e2e_ms": stats(np.array(e2e) * 1e3), "udp_ms": stats(np.array(udp) * 1e3),
@@ -151,47 +155,52 @@ def _day_diff(unix_s: float, clock_of_day_s: float) -> float:
     return (d + SECONDS_PER_DAY / 2) % SECONDS_PER_DAY - SECONDS_PER_DAY / 2
 
 
+CONFIGS = (  # (label, kinematic, latch lead [s] or None for the default)
+    ("closed loop", False, None),
+    ("closed loop, latched on the tick", False, 0.0),
+    ("kinematic (no plant)", True, None),
+)
+
+
 def run(quick: bool = False) -> dict:
     from icub_teleop.scenario import load_scenario
 
     run_s = 4.0 if quick else 12.0
     repeats = 1 if quick else 2
-    period_ms = load_scenario("live").controller.period_s * 1e3
+    live = load_scenario("live")
+    period_ms = live.controller.period_s * 1e3
     target = period_ms + 1.0
-    rows, details = [], {"runs": []}
-    leads = [None]
-    if hasattr(load_scenario("live").mvn_source, "latch_lead_s"):
-        leads = [0.0, None]  # on the tick (as before), and the scenario's default lead
+    default_lead = getattr(live.mvn_source, "latch_lead_s", None)
+    rows, details = [], {"runs": [], "controller_period_ms": period_ms}
     with quiet():
-        for lead in leads:
+        for label, kin, lead in CONFIGS:
+            if lead is not None and default_lead is None:
+                continue  # no latch lead in this version
             for _ in range(repeats):
-                log(f"latency: live squat over loopback, {run_s} s"
-                    + ("" if lead is None else f", latch lead {lead * 1e3:g} ms"))
-                details["runs"].append(live_run(run_s, warmup_s=1.0, latch_lead_s=lead))
+                log(f"latency: live squat over loopback, {label}, {run_s} s")
+                r = live_run(run_s, warmup_s=1.0, latch_lead_s=lead, kinematic=kin)
+                r["config"] = label
+                details["runs"].append(r)
     g = "4 latency"
-    for lead in leads:
-        runs = [r for r in details["runs"] if r.get("latch_lead_s") == lead and "e2e_ms" in r]
+    for label, kin, lead in CONFIGS:
+        runs = [r for r in details["runs"] if r.get("config") == label and "_raw" in r]
         if not runs:
             continue
         e2e, udp, proc = (stats(np.concatenate([r["_raw"][k] for r in runs]))
                           for k in ("e2e_ms", "udp_ms", "in_process_ms"))
-        tag = "" if lead is None else f" (latch lead {lead * 1e3:g} ms)"
-        if lead is None and len(leads) > 1:
-            d = load_scenario("live").mvn_source.latch_lead_s
-            tag = f" (latch lead {d * 1e3:g} ms, default)"
-        rows.append(dict(group=g, figure=f"datagram -> command{tag}", unit="ms",
-                         **{k: e2e[k] for k in ("median", "p10", "p90", "p99", "n")},
+        rtf = stats([r["rtf"] for r in runs])
+        lead_ms = (default_lead if lead is None else lead) * 1e3 if default_lead is not None else 0
+        rows.append(dict(group=g, figure=f"datagram -> command, {label} (lead {lead_ms:g} ms)",
+                         unit="ms", **{k: e2e[k] for k in ("median", "p10", "p90", "p99", "n")},
                          baseline=f"UDP receive {udp['median']:.2f}", ratio=ratio(e2e, udp),
                          target=f"median <= {target:g}", met=e2e["median"] <= target,
                          miss=None if e2e["median"] <= target else
-                         f"+{e2e['median'] - target:.2f} ms"))
+                         f"+{e2e['median'] - target:.2f} ms",
+                         note=f"RTF reached {rtf['median']:.2f}"))
         rows.append(dict(group=g, figure="  in process: arrival -> command", unit="ms",
                          **{k: proc[k] for k in ("median", "p10", "p90", "p99", "n")}))
         rows.append(dict(group=g, figure="  baseline: UDP receive", unit="ms",
                          **{k: udp[k] for k in ("median", "p10", "p90", "p99", "n")}))
-        rtf = stats([r["rtf"] for r in runs])
-        rows.append(dict(group=g, figure="  real-time factor reached (paced at 1)", unit="x",
-                         **{k: rtf[k] for k in ("median", "p10", "p90", "n")}))
     for r in details["runs"]:
         r.pop("_raw", None)
     return {"rows": rows, "details": details}
