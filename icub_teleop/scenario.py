@@ -93,6 +93,8 @@ class MotionInput:
     start_s, end_s: a window of the recording [s on its own time base]; the
       window's first sample is the operator's start (eq. 2, 8) and its
       calibration is dropped (it belongs to the whole take).
+    variant: a hostile variant of the motion (icub_teleop.motion.variants,
+      e.g. "no_com_shift": the operator's CoM never moves); "" = none.
     """
 
     source: str = "synthetic:squat"
@@ -102,6 +104,7 @@ class MotionInput:
     hold_start_s: float = 0.5
     start_s: float = 0.0  # replay only the recording from this time [s] ...
     end_s: float = 0.0  # ... to this one (0: to its end); the start frame is then the operator's start
+    variant: str = ""
 
     @property
     def is_live(self) -> bool:

@@ -120,6 +120,10 @@ def load_scenario_motion(scenario: Scenario) -> Optional[HumanMotion]:
     motion = load_motion(m.source, height=m.height_m, rate_hz=m.rate_hz)
     if m.start_s > 0 or m.end_s > 0:
         motion = crop_motion(motion, m.start_s, m.end_s or np.inf)
+    if m.variant:  # a hostile variant (e.g. no_com_shift, issue 10)
+        from .motion.variants import apply_variant
+
+        motion = apply_variant(motion, m.variant)
     return motion  # clean: MakeTeleopDiagram injects scenario.motion.fault after the lead-in
 
 
@@ -218,6 +222,8 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
     builder.Connect(monitor.GetOutputPort("contact_mask"), phases.GetInputPort("contact_mask"))
     for name in ("p_WCoM_corrected", "v_WCoM_corrected"):
         builder.Connect(zmp.GetOutputPort(name), phases.GetInputPort(name))
+    builder.Connect(controller.GetOutputPort("configuration"),
+                    phases.GetInputPort("controller_configuration"))
     builder.Connect(phases.GetOutputPort("support_mode"), monitor.GetInputPort("contact_mode"))
     builder.Connect(phases.GetOutputPort("p_WCoM_desired"), zmp.GetInputPort("p_WCoM_desired"))
     builder.Connect(phases.GetOutputPort("margin_mode"), zmp.GetInputPort("margin_mode"))
