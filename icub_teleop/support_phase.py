@@ -366,6 +366,11 @@ class PlannerState:
     warned: bool = False
     initialized: bool = False
 
+    def __deepcopy__(self, memo) -> "PlannerState":
+        """Immutable (never changed in place): Drake deep-copies abstract
+        state on every unrestricted update, so a copy may share this one."""
+        return self
+
 
 @dataclass
 class PlannerInputs:
