@@ -99,14 +99,43 @@ def _halfspaces_of_ccw(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return N, np.einsum("ij,ij->i", N, V)
 
 
+# Memos of convex_hull and shrink (pure functions of their arguments, whose
+# results are immutable): the callers that ask for the same polygon tick after
+# tick (sole corners rounded to 0.1 mm: BalanceMonitor, the support phases,
+# the ZMP corrector) get the same object back. Small, cleared when full.
+_MEMO_SIZE = 64
+_hull_memo: dict = {}
+_shrink_memo: dict = {}
+
+
+def _memo(memo: dict, key, make):
+    hit = memo.get(key)
+    if hit is None:
+        hit = make()  # an exception is raised, not remembered
+        if len(memo) >= _MEMO_SIZE:
+            memo.clear()
+        memo[key] = hit
+    return hit
+
+
 def convex_hull(points_xy: np.ndarray, tol: float = _GEOM_TOL_M) -> SupportPolygon:
     """Convex hull of (N, 2) (or (N, >=2), extra columns ignored) points [m].
 
     Duplicates and collinear points are dropped (Andrew's monotone chain with
     a distance tolerance ``tol`` [m]). Raises DegeneratePolygonError when the
-    points span no area, ValueError on non-finite points.
+    points span no area, ValueError on non-finite points. Memoised on the
+    points' values (the same points give the same polygon object).
     """
     P = np.asarray(points_xy, dtype=float)
+    if P.ndim == 2 and P.shape[1] >= 2:
+        P2 = np.ascontiguousarray(P[:, :2])
+        return _memo(_hull_memo, (P2.shape[0], P2.tobytes(), float(tol)),
+                     lambda: _convex_hull(P2, tol))
+    return _convex_hull(P, tol)
+
+
+def _convex_hull(P: np.ndarray, tol: float) -> SupportPolygon:
+    """convex_hull without the memo."""
     if P.ndim != 2 or P.shape[1] < 2:
         raise ValueError(f"points must be an (N, 2) array, got shape {P.shape}")
     P = P[:, :2]
@@ -273,6 +302,12 @@ def shrink(poly: SupportPolygon, margin) -> SupportPolygon:
                          f"got {margin}")
     if np.all(m == 0.0):
         return poly
+    key = (poly.vertices.tobytes(), poly.A.tobytes(), poly.b.tobytes(), m.tobytes())
+    return _memo(_shrink_memo, key, lambda: _shrink(poly, m, margin))
+
+
+def _shrink(poly: SupportPolygon, m: np.ndarray, margin) -> SupportPolygon:
+    """shrink without the memo (m: the validated margin, (1,) or (2,))."""
     offset = m[0] if m.shape == (1,) else np.abs(poly.A) @ m
     A, b = poly.A, poly.b - offset
     K = b.shape[0]
