@@ -73,7 +73,9 @@ margin_mode (1) for the corrector (0 double, 1 single-support margins);
 support_stack (1) for the controller (0 double, 1 left, 2 right);
 feet_offset / feet_offset_rate (12) for the controller (per sole, left then
 right: dx, dy, dz [m] and a rotation vector [rad], world, from its anchor);
-support_phase (LOG_NAMES) for the logs.
+support_phase (LOG_NAMES) and zmp_polygon_vertices (16, the corrector's
+ZMP polygon of the tick: the planned feet shrunk by the phase's margins,
+NaN-padded) for the logs.
 """
 
 import dataclasses
@@ -151,9 +153,10 @@ class SupportPhaseConfig:
     swing_bandwidth_hz, swing_speed_mps, swing_rotation_speed_rps: the swing
       offsets follow their targets through critically damped third-order
       filters of this bandwidth and these speed limits.
-    tilt_gain_per_s, max_tilt_offset_deg: integral feedback of the measured
-      swing-sole tilt (from the intended orientation) into its reference
-      while it swings and lands (gain [1/s], bound).
+    tilt_gain_per_s, max_tilt_offset_deg, max_shift_offset_m: integral
+      feedback of the measured swing sole's tilt and horizontal position
+      (from the intended ones) into its reference while it swings and lands
+      (gain [1/s], bounds): the real foot lands flat on its original xy.
     landing_hover_m, landing_speed_mps, landing_align_m, landing_align_deg,
       sag_filter_s: the landing sole goes back over its contact pose to
       landing_hover_m above it (plus the sag, estimated in the air while it
@@ -196,6 +199,7 @@ class SupportPhaseConfig:
     swing_rotation_speed_rps: float = 0.5
     tilt_gain_per_s: float = 4.0
     max_tilt_offset_deg: float = 5.0
+    max_shift_offset_m: float = 0.02
     landing_hover_m: float = 0.006
     landing_speed_mps: float = 0.01
     landing_align_m: float = 0.002
@@ -347,6 +351,8 @@ class PlannerState:
     off_a: np.ndarray = _zeros(6)  # the swing filter's accelerations
     tilt: np.ndarray = _zeros(2, 2)  # tilt feedback rx, ry [rad]
     tilt_rate: np.ndarray = _zeros(2, 2)
+    shift: np.ndarray = _zeros(2, 2)  # horizontal position feedback x, y [m]
+    shift_rate: np.ndarray = _zeros(2, 2)
     sag: float = 0.0  # commanded minus measured swing-sole height, low-passed
     # diagnostics
     dz_target: float = 0.0
@@ -356,6 +362,7 @@ class PlannerState:
     swing_height: float = 0.0
     swing_tilt: float = 0.0
     com_margin: float = math.nan
+    zmp_polygon: Optional[SupportPolygon] = None  # the corrector's ZMP polygon (for logs)
     # counters
     lifts: int = 0
     landings: int = 0
@@ -449,8 +456,11 @@ class SupportPhasePlanner:
         s = self._transitions(s, u)
         p_out = self._com_reference(s, u)
         s = self._feet(s, u)
+        plan = self.zmp_polygon(s, u)
+        margin = (float(polygon.signed_distance(plan, np.asarray(u.com_measured[:2])))
+                  if plan is not None else math.nan)
         return dataclasses.replace(
-            s, p_out=p_out, com_margin=self._com_margin(s, u),
+            s, p_out=p_out, com_margin=margin, zmp_polygon=plan,
             single_support_s=s.single_support_s + (cfg.period_s if s.phase == Phase.SWING
                                                    else 0.0))
 
@@ -605,6 +615,7 @@ class SupportPhasePlanner:
         cfg, dt = self.config, self.config.period_s
         off, off_v, off_a = s.off.copy(), np.zeros((2, 6)), s.off_a.copy()
         tilt, tilt_rate = s.tilt.copy(), np.zeros((2, 2))
+        shift, shift_rate = s.shift.copy(), np.zeros((2, 2))
         sw = s.swing_side
         omega = 2 * math.pi * cfg.swing_bandwidth_hz
         sag, dz_target, f_target, swing_tilt = s.sag, 0.0, math.nan, 0.0
@@ -633,13 +644,17 @@ class SupportPhasePlanner:
                     off_v[k, 2], off_a[2] = -cfg.landing_speed_mps, 0.0
                     off[k, 2] = max(s.off[k, 2] - cfg.landing_speed_mps * dt, -cfg.force_range_m)
                 dz_target = float(target[2])
-                # tilt feedback: the real sole to its intended orientation
+                # feedback: the real sole to its intended orientation and xy
                 R_int = _exp(off[k, 3:]) @ s.R_anchor[k]
                 e = rotation_log(R_int @ u.X_soles[k][0].T)[:2]
                 swing_tilt = float(np.linalg.norm(e))
                 lim = math.radians(cfg.max_tilt_offset_deg)
                 tilt_rate[k] = cfg.tilt_gain_per_s * e
                 tilt[k] = np.clip(tilt[k] + tilt_rate[k] * dt, -lim, lim)
+                e_xy = s.p_anchor[k][:2] + off[k, :2] - u.X_soles[k][1][:2]
+                shift_rate[k] = cfg.tilt_gain_per_s * e_xy
+                shift[k] = np.clip(shift[k] + shift_rate[k] * dt, -cfg.max_shift_offset_m,
+                                   cfg.max_shift_offset_m)
             elif k == sw and grounded:
                 off_a[:] = 0.0
                 f_target = self.weight_share(u, k) * float(np.nansum(u.foot_force))
@@ -659,15 +674,19 @@ class SupportPhasePlanner:
                 off[k] = s.off[k] + off_v[k] * dt
                 tilt_rate[k] = -tilt[k] / cfg.release_s
                 tilt[k] = tilt[k] + tilt_rate[k] * dt
+                shift_rate[k] = -shift[k] / cfg.release_s
+                shift[k] = shift[k] + shift_rate[k] * dt
         swing_height = float(u.X_soles[sw][1][2] - s.z_anchor[sw]) if sw >= 0 else 0.0
         return dataclasses.replace(
             s, off=off, off_v=off_v, off_a=off_a, tilt=tilt, tilt_rate=tilt_rate, sag=sag,
+            shift=shift, shift_rate=shift_rate,
             dz_target=dz_target, leg_lift=float(u.swing_target[2]), force_target=f_target,
             swing_force=float(u.foot_force[sw]) if sw >= 0 else math.nan,
             swing_height=swing_height, swing_tilt=swing_tilt)
 
-    def _com_margin(self, s: PlannerState, u: PlannerInputs) -> float:
-        """Measured CoM's distance inside the polygon the corrector plans on [m]."""
+    def zmp_polygon(self, s: PlannerState, u: PlannerInputs) -> Optional[SupportPolygon]:
+        """The ZMP polygon of the corrector this tick: the planned feet shrunk
+        by the margins of the phase (None if degenerate)."""
         try:
             if s.phase == Phase.DOUBLE:
                 plan = shrink_or_none(self.double_polygon(u.X_soles), self.double_margin)
@@ -678,8 +697,7 @@ class SupportPhasePlanner:
                                       self.single_margin)
         except DegeneratePolygonError:
             plan = None
-        return (float(polygon.signed_distance(plan, np.asarray(u.com_measured[:2])))
-                if plan is not None else math.nan)
+        return plan
 
     # -- what the outputs read
     @staticmethod
@@ -698,10 +716,12 @@ class SupportPhasePlanner:
     @staticmethod
     def feet_offset(s: PlannerState) -> tuple[np.ndarray, np.ndarray]:
         """(offset (12), rate (12)): per sole dx, dy, dz, rx, ry, rz, the
-        tilt feedback added to rx, ry."""
+        feedback added to dx, dy and rx, ry."""
         off, rate = s.off.copy(), s.off_v.copy()
         off[:, 3:5] += s.tilt
         rate[:, 3:5] += s.tilt_rate
+        off[:, :2] += s.shift
+        rate[:, :2] += s.shift_rate
         return off.reshape(-1), rate.reshape(-1)
 
     def log_vector(self, s: PlannerState, t: float) -> np.ndarray:
@@ -714,6 +734,18 @@ class SupportPhasePlanner:
             s.landings, s.aborted, s.filtered, s.single_support_s, s.com_margin,
             math.degrees(s.swing_tilt), math.degrees(float(np.max(np.linalg.norm(s.tilt, axis=1)))),
             s.force_target, s.swing_force, s.swing_height, s.sag], dtype=float)
+
+
+MAX_LOG_VERTICES = 8
+
+
+def _vertices(s: PlannerState, t: float) -> np.ndarray:
+    """The ZMP polygon's vertices x0 y0 x1 y1 ... (CCW), NaN-padded, for logs."""
+    v = np.full(2 * MAX_LOG_VERTICES, np.nan)
+    if s.zmp_polygon is not None:
+        V = np.asarray(s.zmp_polygon.vertices)[:MAX_LOG_VERTICES]
+        v[:V.size] = V.ravel()
+    return v
 
 
 def _exp(r: np.ndarray) -> np.ndarray:
@@ -793,6 +825,9 @@ class SupportPhaseManager(LeafSystem):
         self.DeclareVectorOutputPort(
             "support_phase", len(LOG_NAMES), self._reader(P.log_vector),
             prerequisites_of_calc={self.abstract_state_ticket(self._s), self.time_ticket()})
+        self.DeclareVectorOutputPort(
+            "zmp_polygon_vertices", 2 * MAX_LOG_VERTICES, self._reader(_vertices),
+            prerequisites_of_calc=ticket)
         self.DeclareInitializationUnrestrictedUpdateEvent(self._update)
         self.DeclarePeriodicUnrestrictedUpdateEvent(cfg.period_s, 0.0, self._update)
 
@@ -932,8 +967,72 @@ class SupportPhaseManager(LeafSystem):
         state.get_mutable_abstract_state(self._s).set_value(self.planner.step(s, u))
 
 
+# ---------------------------------------------------------------- summary
+def _longest_run(mask: np.ndarray, dt: float) -> float:
+    """Longest run of True in mask, in seconds (samples dt apart)."""
+    best = run = 0
+    for m in mask:
+        run = run + 1 if m else 0
+        best = max(best, run)
+    return best * dt
+
+
+def support_phase_summary(signals: dict, lift_threshold_m: float = 0.02) -> dict:
+    """Single-support figures of a run from its logs (support_phase,
+    balance): counts, lift delays [s] (the mapper's request to the lift),
+    time per phase [s]; per lift its stance side, the swing sole's measured
+    height above its contact pose (max [m], longest time above
+    lift_threshold_m [s]) and the measured ZMP's least margin in the contact
+    polygon while it swung [m]; the feet's tilt at the end [deg]."""
+    from .balance_monitor import SLICES as BAL
+
+    sp, t = signals["support_phase"], signals["support_phase.t"]
+    phase = np.rint(sp[LOG["phase"]]).astype(int)
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    lifts = np.rint(sp[LOG["lifts"]]).astype(int)
+    starts = np.flatnonzero(np.diff(lifts) > 0) + 1
+    b, tb = signals["balance"].T, signals["balance.t"]
+    zm = b[:, BAL["polygon_margin_zmp"]][:, 0]
+    swing = phase == Phase.SWING
+    out: dict = {
+        "lifts": int(lifts[-1]) if t.size else 0,
+        "landings": int(sp[LOG["landings"], -1]) if t.size else 0,
+        "aborted": int(sp[LOG["aborted"], -1]) if t.size else 0,
+        "filtered_requests": int(sp[LOG["filtered"], -1]) if t.size else 0,
+        "lift_delays_s": [float(sp[LOG["last_lift_delay_s"], i]) for i in starts],
+        "max_wait_s": float(np.max(sp[LOG["waiting_s"]])) if t.size else 0.0,
+        "single_support_s": float(sp[LOG["single_support_s"], -1]) if t.size else 0.0,
+        "phase_s": {name: float(np.sum(phase == k) * dt) for k, name in enumerate(PHASE_NAMES)},
+        "final_phase": PHASE_NAMES[phase[-1]] if t.size else None,
+    }
+    details = []
+    for n, i0 in enumerate(starts):
+        ends = np.flatnonzero(phase[i0:] != Phase.SWING)
+        i_land = i0 + (int(ends[0]) if ends.size else len(phase) - i0)
+        later = np.flatnonzero(np.isin(phase[i_land:], (Phase.RETURN, Phase.DOUBLE, Phase.SHIFT)))
+        i_down = i_land + (int(later[0]) if later.size else len(phase) - i_land)
+        h = sp[LOG["swing_height_m"], i0:i_down]
+        sel = (tb >= t[i0]) & (tb < t[min(i_land, len(t) - 1)])
+        details.append({
+            "stance": ("left", "right")[int(sp[LOG["stance"], i0]) - 1],
+            "t_lift_s": float(t[i0]), "delay_s": float(sp[LOG["last_lift_delay_s"], i0]),
+            "swing_s": float((i_land - i0) * dt),
+            "landed": bool(later.size), "t_down_s": float(t[i_down]) if later.size else None,
+            "max_height_m": float(np.max(h)) if h.size else 0.0,
+            "above_threshold_s": _longest_run(h >= lift_threshold_m, dt),
+            "zmp_min_margin_m": float(np.min(zm[sel])) if sel.any() else None,
+        })
+    out["lift_details"] = details
+    single = np.interp(tb, t, swing.astype(float)) > 0.5 if t.size else np.zeros(0, bool)
+    out["zmp_min_margin_single_m"] = float(np.min(zm[single])) if single.any() else None
+    out["zmp_inside_fraction_single"] = (float(np.mean(zm[single] >= 0.0))
+                                         if single.any() else None)
+    out["final_foot_tilt_deg"] = [float(v) for v in np.degrees(b[-1, BAL["foot_tilt"]])]
+    return out
+
+
 __all__ = [
-    "LOG", "LOG_NAMES", "NUM_OFFSETS", "PHASE_NAMES", "Phase", "PlannerInputs", "PlannerState",
+    "LOG", "LOG_NAMES", "support_phase_summary", "NUM_OFFSETS", "PHASE_NAMES", "Phase", "PlannerInputs", "PlannerState",
     "SupportPhaseConfig", "SupportPhaseManager", "SupportPhasePlanner", "clamp_swing_offset",
     "minimum_jerk", "stance_com_target", "third_order_step", "transfer_duration",
 ]

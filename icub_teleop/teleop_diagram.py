@@ -45,7 +45,7 @@ from .run import BuiltDiagram, add_balance_monitor, add_meshcat_visualizer, add_
 from .scenario import Scenario
 from .start_posture import load_start_posture
 from .station import AddIcubStation, Station
-from .support_phase import LOG as PHASE_LOG, PHASE_NAMES, SupportPhaseManager
+from .support_phase import SupportPhaseManager, support_phase_summary
 from .zmp_corrector import ZmpCorrector
 
 UPPER_BODY_GROUPS = ("torso", "head", "left_arm", "right_arm")
@@ -252,6 +252,7 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
         "com_desired": mapper.GetOutputPort("p_WCoM_desired"),
         "com_planned": phases.GetOutputPort("p_WCoM_desired"),
         "support_phase": phases.GetOutputPort("support_phase"),
+        "zmp_polygon": phases.GetOutputPort("zmp_polygon_vertices"),
         "com_corrected": zmp.GetOutputPort("p_WCoM_corrected"),
         "com_velocity_corrected": zmp.GetOutputPort("v_WCoM_corrected"),
         "zmp_corrector": zmp.GetOutputPort("p_WZmp"),
@@ -418,38 +419,6 @@ def teleop_summary(signals: dict, scenario: Scenario, icub: IcubModel) -> dict:
     if "support_phase" in signals:
         out["support_phase"] = support_phase_summary(signals)
     out["q_index"] = [int(i) for i in icub.q_index]
-    return out
-
-
-def support_phase_summary(signals: dict) -> dict:
-    """Single-support figures from the support_phase log: counts, the lift
-    delays [s] (request to lift), time per phase [s], and per lift the
-    swing foot's height and the ZMP margin while on one foot."""
-    sp = signals["support_phase"]
-    t = signals["support_phase.t"]
-    L = PHASE_LOG
-    phase = np.rint(sp[L["phase"]]).astype(int)
-    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
-    lifts = np.rint(sp[L["lifts"]]).astype(int)
-    new_lift = np.flatnonzero(np.diff(lifts) > 0) + 1
-    out = {
-        "lifts": int(lifts[-1]),
-        "landings": int(sp[L["landings"], -1]),
-        "aborted": int(sp[L["aborted"], -1]),
-        "filtered_requests": int(sp[L["filtered"], -1]),
-        "lift_delays_s": [float(sp[L["last_lift_delay_s"], i]) for i in new_lift],
-        "max_wait_s": float(np.max(sp[L["waiting_s"]])) if t.size else 0.0,
-        "single_support_s": float(sp[L["single_support_s"], -1]),
-        "phase_s": {name: float(np.sum(phase == k) * dt) for k, name in enumerate(PHASE_NAMES)},
-        "final_phase": PHASE_NAMES[phase[-1]] if phase.size else None,
-    }
-    b = signals["balance"].T
-    tb = signals["balance.t"]
-    single = np.interp(tb, t, (phase == 3).astype(float)) > 0.5 if t.size else np.zeros(0, bool)
-    zm = b[:, BAL["polygon_margin_zmp"]][:, 0]
-    out["zmp_min_margin_single_m"] = float(np.min(zm[single])) if single.any() else None
-    out["zmp_inside_fraction_single"] = (float(np.mean(zm[single] >= 0.0))
-                                         if single.any() else None)
     return out
 
 
