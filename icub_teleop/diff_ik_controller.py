@@ -445,7 +445,14 @@ class DifferentialIkController(LeafSystem):
         rec = switch[3:]
         nf = len(self._frames)
         offsets = self._feet_offset.HasValue(context)
-        if offsets or blending or anchors.tobytes() != self._anchor_key:
+        # the same anchors and feet offsets as at the last setting: the same
+        # references (the feet are set again only when these change or blend)
+        key = anchors.tobytes()
+        if offsets:
+            key += np.asarray(self._feet_offset.Eval(context)).tobytes()
+            if self._feet_offset_rate.HasValue(context):
+                key += np.asarray(self._feet_offset_rate.Eval(context)).tobytes()
+        if blending or key != self._anchor_key:
             frames = self._frame_references(context, anchors)
             if frames is None:
                 return False
@@ -457,7 +464,7 @@ class DifferentialIkController(LeafSystem):
                     p = p + d[3:]
                     V = V + da * e + db * dv
                 t.set_reference(R, p, V)
-            self._anchor_key = b"" if (offsets or blending) else anchors.tobytes()
+            self._anchor_key = b"" if blending else key
         q_des, qd_des = self._posture_references(context, anchors)
         active = self._stack_tasks[int(switch[0])]
         rows = self._posture_rows[int(switch[0])]
