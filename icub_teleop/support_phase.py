@@ -164,6 +164,7 @@ class SupportPhaseConfig:
       height), and once within landing_align_m / landing_align_deg of the
       contact pose's xy and orientation, on down at landing_speed_mps until
       it touches (a stiff position-controlled leg must not hit the ground).
+      The sag estimate is bounded by max_sag_m.
     touchdown_corners, touchdown_s: the foot is down when this many of its
       sole corners carry load (and, with contact results, half of
       touch_force_n) for touchdown_s: an edge at least, it flattens as the
@@ -205,6 +206,7 @@ class SupportPhaseConfig:
     landing_align_m: float = 0.002
     landing_align_deg: float = 0.5
     sag_filter_s: float = 0.2
+    max_sag_m: float = 0.01
     touchdown_corners: int = 2
     touchdown_s: float = 0.02
     force_gain_mps_per_n: float = 2.0e-4
@@ -254,14 +256,19 @@ def third_order_step(x: np.ndarray, v: np.ndarray, a: np.ndarray, target: np.nda
                      omega: float, v_max: np.ndarray, dt: float
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One step (per component) of a critically damped tracker with a triple
-    pole at omega [rad/s], jerk = w^3 (target - x) - 3 w^2 v - 3 w a, with
-    |v| <= v_max (semi-implicit Euler). A step of the target starts with zero
-    acceleration; its peak acceleration is 0.23 w^2 times the step."""
-    j = omega ** 3 * (target - x) - 3.0 * omega ** 2 * v - 3.0 * omega * a
+    pole at omega [rad/s], jerk = w^3 e - 3 w^2 v - 3 w a, e = target - x
+    (semi-implicit Euler). A step of the target starts with zero
+    acceleration; its peak acceleration is 0.23 w^2 times the step. Speed
+    limit, smoothly: e is saturated at 3 v_max / w, the error whose steady
+    speed is v_max (reached with < 1 % overshoot, the acceleration stays
+    continuous); |v| <= 1.02 v_max is enforced as a last resort."""
+    e_max = 3.0 * v_max / omega
+    e = np.clip(target - x, -e_max, e_max)
+    j = omega ** 3 * e - 3.0 * omega ** 2 * v - 3.0 * omega * a
     a = a + j * dt
     v_new = v + a * dt
-    over = np.abs(v_new) > v_max
-    v_new = np.where(over, np.sign(v_new) * v_max, v_new)
+    over = np.abs(v_new) > 1.02 * v_max
+    v_new = np.where(over, np.sign(v_new) * 1.02 * v_max, v_new)
     a = np.where(over, 0.0, a)
     return x + v_new * dt, v_new, a
 
@@ -626,7 +633,8 @@ class SupportPhasePlanner:
                 if abs(s.off_v[k, 2]) < 0.5 * cfg.landing_speed_mps:  # slow: no tracking lag
                     z_real = float(u.X_soles[k][1][2] - s.z_anchor[k])
                     sag += (s.off[k, 2] - z_real - sag) * min(dt / cfg.sag_filter_s, 1.0)
-                hover = cfg.landing_hover_m + max(sag, 0.0)
+                    sag = min(max(sag, 0.0), cfg.max_sag_m)
+                hover = cfg.landing_hover_m + sag
                 if s.phase == Phase.SWING:
                     c = [sole_centre(X, self.p_SC) for X in u.X_soles]
                     out = (c[k] - c[1 - k]) / max(float(np.linalg.norm(c[k] - c[1 - k])), 1e-9)
