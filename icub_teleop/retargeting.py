@@ -1132,8 +1132,8 @@ class SmootherState:
     refs: the references sent at the last tick. mode: TRACK, HOLD, BLEND or
     WAIT (no good sample yet). The held trajectory (HOLD, and the start of a
     BLEND): q_desired = q0 + v0 * coast(t - t_coast, decay_s) (clamped to
-    the range), CoM com0 and base base0. t_blend, blend_s: start [s] and
-    length [s] of the blend. holds, blends: interruptions and blends so far.
+    the range), CoM com0 and base base0. t_blend, blend_s, progress: start
+    [s], nominal length [s] and progress (0 -> 1) of the blend.
     weight: the held trajectory's weight in the last output (1 holding,
     1 -> 0 blending, 0 tracking).
     """
@@ -1148,6 +1148,7 @@ class SmootherState:
     decay_s: float = 0.0
     t_blend: float = 0.0
     blend_s: float = 0.0
+    progress: float = 0.0  # of the blend, 0 -> 1 (at 1 / blend_s per second, or slower)
     t_refs: float = 0.0  # the time refs stand for (tracking: the target's mapping time)
     clock_ratio: float = 1.0  # stream seconds per tick second (live, see ReferenceSmoother)
     clock_estimate: float = 1.0
@@ -1190,9 +1191,12 @@ class ReferenceSmoother:
       and the rate (and its first-order hold) scaled by it, the ratio
       slewing by at most CLOCK_SLEW per tick (1 at real time; replay: 1).
 
-    - A blend lasts longer when its offset would otherwise need more than
-      BLEND_SPEED_FRACTION of a joint's speed limit v_limit (the quintic's
-      peak rate is 1.875 offset / length).
+    - A blend progresses at 1 / blend_s, or slower while its own rate on
+      the offset (at most 1.875 x progress rate x offset) would need more
+      than BLEND_SPEED_FRACTION of a joint's speed limit v_limit beside the
+      target's rate; a hold coasts from a rate within v_limit: the robot is
+      never asked to move faster than it can (it would lag, then stop with
+      a jolt).
 
     q_lower, q_upper: (32,) commanded range [rad]; step_rad: the one-sample
     joint jump bound [rad] (SampleChecks.max_joint_step_deg); v_limit: (32,)
@@ -1201,7 +1205,7 @@ class ReferenceSmoother:
 
     CLOCK_BASELINE_S = 0.25
     CLOCK_SLEW = 0.005
-    BLEND_SPEED_FRACTION = 0.5
+    BLEND_SPEED_FRACTION = 0.9
 
     def __init__(self, q_lower: np.ndarray, q_upper: np.ndarray, decay_s: float,
                  blend_s: float, step_rad: float = math.radians(30.0),
@@ -1213,13 +1217,23 @@ class ReferenceSmoother:
         self.clock_compensation = bool(clock_compensation)
         self.v_limit = None if v_limit is None else np.asarray(v_limit, dtype=float)
 
-    def _blend_length(self, nominal_s: float, offset: np.ndarray) -> float:
-        """nominal_s [s], or longer so that offset (32,) [rad] blends in
-        within BLEND_SPEED_FRACTION of the speed limits."""
-        if self.v_limit is None or nominal_s <= 0.0:
-            return nominal_s
-        need = 1.875 * np.abs(offset) / (self.BLEND_SPEED_FRACTION * self.v_limit)
-        return max(nominal_s, float(np.max(need)))
+    def _progress_rate(self, nominal_s: float, offset: np.ndarray,
+                       target_rate: np.ndarray) -> float:
+        """d(blend progress)/dt [1/s]: 1 / nominal_s, or slower so that the
+        blend's own rate on the offset (32,) [rad] between the held and the
+        live references (at most 1.875 x progress rate x offset) stays
+        within what the target moving at target_rate (32,) [rad/s] leaves of
+        BLEND_SPEED_FRACTION of the speed limits (at least a quarter)."""
+        rate = 1.0 / nominal_s
+        if self.v_limit is None:
+            return rate
+        room = np.maximum(self.BLEND_SPEED_FRACTION * self.v_limit - np.abs(target_rate),
+                          0.25 * self.v_limit)
+        e = np.abs(offset)
+        moving = e > 1e-12
+        if moving.any():
+            rate = min(rate, float(np.min(room[moving] / (1.875 * e[moving]))))
+        return rate
 
     def _clock(self, st: SmootherState, now: float, t_target: float,
                frame_t: float) -> SmootherState:
@@ -1250,10 +1264,12 @@ class ReferenceSmoother:
         v = np.where(qc == q, g * st.v0, 0.0)
         return CommandedReferences(qc, v, st.com0, st.base0)
 
-    @staticmethod
-    def _hold_from(st: SmootherState, refs: CommandedReferences, now: float,
+    def _hold_from(self, st: SmootherState, refs: CommandedReferences, now: float,
                    **changes) -> SmootherState:
-        return dataclasses.replace(st, q0=refs.q_desired, v0=refs.q_desired_rate,
+        v0 = refs.q_desired_rate
+        if self.v_limit is not None:
+            v0 = np.clip(v0, -self.v_limit, self.v_limit)
+        return dataclasses.replace(st, q0=refs.q_desired, v0=v0,
                                    com0=refs.p_WCoM_desired, base0=refs.base_ref,
                                    t_coast=now, **changes)
 
@@ -1296,25 +1312,23 @@ class ReferenceSmoother:
                                      holds=st.holds + 1, decay_s=self.decay_s)
             return dataclasses.replace(st, refs=self._held(st, now), weight=1.0, t_refs=now)
         if mode == HOLD:  # good samples again: blend from the held trajectory
-            offset = self._moving(st, target, t_target, now).q_desired \
-                - self._held(st, now).q_desired
             st = dataclasses.replace(st, mode=BLEND, t_blend=now, blends=st.blends + 1,
-                                     blend_s=self._blend_length(self.blend_s, offset))
+                                     blend_s=self.blend_s, progress=0.0)
         elif resumed:  # after rejected samples: from the last references, extrapolated
             st = self._hold_from(st, st.refs, st.t_refs, mode=BLEND, t_blend=now,
-                                 decay_s=math.inf, blends=st.blends + 1)
-            offset = self._moving(st, target, t_target, now).q_desired \
-                - self._held(st, now).q_desired
-            e = float(np.max(np.abs(offset)))
-            st = dataclasses.replace(st, blend_s=self._blend_length(
-                self.blend_s * math.sqrt(min(1.0, e / self.step_rad)), offset))
-        if st.mode == BLEND:
-            s = (now - st.t_blend) / st.blend_s if st.blend_s > 0 else 1.0
+                                 decay_s=math.inf, blends=st.blends + 1, progress=0.0)
+            e = float(np.max(np.abs(self._moving(st, target, t_target, now).q_desired
+                                    - self._held(st, now).q_desired)))
+            st = dataclasses.replace(st, blend_s=self.blend_s * math.sqrt(
+                min(1.0, e / self.step_rad)))
+        if st.mode == BLEND and st.blend_s > 0.0:
+            h = self._held(st, now)
+            x = self._moving(st, target, t_target, now)
+            rate = self._progress_rate(st.blend_s, h.q_desired - x.q_desired, x.q_desired_rate)
+            s = st.progress + (rate * (now - st.t_refs) if now > st.t_blend else 0.0)
             if s < 1.0:
-                h = self._held(st, now)
                 w = 1.0 - smootherstep(s)
-                dw = -smootherstep_slope(s) / st.blend_s
-                x = self._moving(st, target, t_target, now)
+                dw = -smootherstep_slope(s) * rate
                 q = w * h.q_desired + (1.0 - w) * x.q_desired
                 v = (w * h.q_desired_rate + (1.0 - w) * x.q_desired_rate
                      + dw * (h.q_desired - x.q_desired))
@@ -1322,7 +1336,8 @@ class ReferenceSmoother:
                     np.clip(q, self.q_lower, self.q_upper), v,
                     w * h.p_WCoM_desired + (1.0 - w) * x.p_WCoM_desired,
                     w * h.base_ref + (1.0 - w) * x.base_ref)
-                return dataclasses.replace(st, refs=refs, weight=w, t_refs=now)
+                return dataclasses.replace(st, refs=refs, weight=w, t_refs=now, progress=s)
+        if st.mode == BLEND:
             st = dataclasses.replace(st, mode=TRACK)
         return dataclasses.replace(st, refs=self._moving(st, target, t_target, now), weight=0.0,
                                    t_refs=now)

@@ -184,9 +184,10 @@ def controller_hold_monitor(controller, config: SafetyConfig
         memo["held"] = memo["held"] + new_ticks if new_held >= new_ticks else 0
         memo["ticks"], memo["count"] = ticks, count
         if memo["held"] >= limit:
+            # no System given: pydrake crashes formatting a Python system's name
             return EventStatus.Failed(
-                controller, f"the controller held its last safe command (failed or"
-                f" non-finite QP, or non-finite references) on every tick for"
+                None, f"{controller.get_name()}: the controller held its last safe command"
+                f" (failed or non-finite QP, or non-finite references) on every tick for"
                 f" {memo['held'] * period:.3f} s (safety.abort_after_held_s ="
                 f" {config.abort_after_held_s:g} s)")
         return EventStatus.Succeeded()

@@ -45,8 +45,8 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def operator_file(tmp_path: Path, name: str = "arms", start_s: float = 1.5,
-                  length_s: float = 1.75, slow_down: float = 1.0) -> tuple[Path, HumanMotion]:
+def operator_file(tmp_path: Path, name: str = "arms", start_s: float = 1.25,
+                  length_s: float = 1.5, slow_down: float = 1.0) -> tuple[Path, HumanMotion]:
     """A window [start_s, start_s + length_s] of a synthetic operator's
     motion, slowed down `slow_down` times (time stamps stretched, so a 240 Hz
     motion streams at 120 Hz), written as MVNX (the stream CLI's input); and
