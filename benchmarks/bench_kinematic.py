@@ -10,7 +10,8 @@ frames of the recording consumed per wall second. For reference, GMR
 (general motion retargeting) reports 35-70 frames/s on desktop CPUs.
 
 Recordings: the synthetic squat at 240 Hz and the real
-../shared/data/mvnx/inria_7x10_kicking-003.mvnx (when the folder exists).
+../shared/data/mvnx/inria_7x10_kicking-003.mvnx (when the folder exists),
+double support (support phases off) on both paths.
 """
 
 from pathlib import Path
@@ -29,14 +30,24 @@ def _recordings() -> dict[str, str]:
     return out
 
 
-def fast_path(source: str, repeats: int) -> dict:
-    from icub_teleop.kinematic import KinematicSetup, retarget_kinematic, with_periods
-    from icub_teleop.motion.load import load_motion
+def _scenario(source: str):
+    """The replay scenario on `source`, double support only (support phases
+    off: the fast path runs the double-support stack; the diagram alike)."""
     from icub_teleop.scenario import load_scenario
 
     sc = load_scenario("replay")
     sc.motion.source = source
     sc.requires_input = False
+    if hasattr(sc, "support_phase"):
+        sc.support_phase.enabled = False
+    return sc
+
+
+def fast_path(source: str, repeats: int) -> dict:
+    from icub_teleop.kinematic import KinematicSetup, retarget_kinematic, with_periods
+    from icub_teleop.motion.load import load_motion
+
+    sc = _scenario(source)
     motion = load_motion(source, height=sc.motion.height_m, rate_hz=sc.motion.rate_hz)
     T = 1.0 / motion.rate_hz
     with Timer() as setup_t:
@@ -54,6 +65,8 @@ def fast_path(source: str, repeats: int) -> dict:
             "setup_s": setup_t.wall_s, "fps": stats(fps), "fps_cpu": stats(cpu_fps),
             "tick_ms": stats(tick),
             "held_ticks": int(r["controller_status"][-1, -2]),
+            "zmp_constraint_active_fraction": float(r["zmp_status"][:, 0].mean()),
+            "stage_ms": {k: stats(r[k][2:]) for k in ("mapper_ms", "zmp_ms", "controller_ms")},
             "contact_modes": sorted(set(int(c) for c in r["contact_mode"]))}
 
 
@@ -61,13 +74,10 @@ def diagram(source: str, repeats: int) -> dict:
     from pydrake.systems.analysis import Simulator
 
     from icub_teleop.motion.load import load_motion
-    from icub_teleop.scenario import load_scenario
     from icub_teleop.teleop_diagram import MakeTeleopDiagram
 
-    sc = load_scenario("replay")
-    sc.motion.source = source
+    sc = _scenario(source)
     sc.motion.hold_start_s = 0.0
-    sc.requires_input = False
     sc.kinematic = True
     motion = load_motion(source, height=sc.motion.height_m, rate_hz=sc.motion.rate_hz)
     end = float(motion.t[-1] - motion.t[0])
