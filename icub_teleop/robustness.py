@@ -27,7 +27,7 @@ import numpy as np
 from pydrake.systems.framework import EventStatus
 
 from .retargeting import BLEND, HOLD, REJECTION_REASONS, SMOOTHER_MODE_NAMES
-from .retargeting_mapper import INPUT_BLENDS, INPUT_HOLDS, INPUT_MODE
+from .retargeting_mapper import INPUT_BLENDS, INPUT_HELD_WEIGHT, INPUT_HOLDS, INPUT_MODE
 
 
 @dataclass
@@ -67,11 +67,14 @@ def velocity_steps(q_cmd: np.ndarray) -> np.ndarray:
 def input_events(signals: dict) -> list[tuple[str, float, float]]:
     """[(kind, start [s], end [s])] from the mapper's logged input_status:
     "interruption" spans a hold of the references (no good sample), "resume"
-    the blend back in that follows it."""
+    the first half of the blend back in that follows it (until the held
+    references weigh less than the live ones; after that the references are
+    the live stream's, with its own jitter)."""
     st = signals.get("mapper_input")
     if st is None or st.shape[1] < 2:
         return []
     mode = st[INPUT_MODE].astype(int)
+    weight = st[INPUT_HELD_WEIGHT]
     t = signals["mapper_input.t"]
     out: list[tuple[str, float, float]] = []
     k, n = 1, mode.size
@@ -83,7 +86,7 @@ def input_events(signals: dict) -> list[tuple[str, float, float]]:
             out.append(("interruption", float(t[k]), float(t[j])))
             if j + 1 < n:  # the blend back in (none when the run ends holding)
                 b = j + 1
-                while b + 1 < n and mode[b + 1] == BLEND:
+                while b + 1 < n and mode[b + 1] == BLEND and weight[b + 1] >= 0.5:
                     b += 1
                 out.append(("resume", float(t[j + 1]), float(t[b])))
             k = j + 1

@@ -46,13 +46,14 @@ def free_udp_port() -> int:
 
 
 def operator_file(tmp_path: Path, name: str = "arms", start_s: float = 1.25,
-                  length_s: float = 1.5, slow_down: float = 1.0) -> tuple[Path, HumanMotion]:
+                  length_s: float = 1.25, slow_down: float = 1.0) -> tuple[Path, HumanMotion]:
     """A window [start_s, start_s + length_s] of a synthetic operator's
     motion, slowed down `slow_down` times (time stamps stretched, so a 240 Hz
     motion streams at 120 Hz), written as MVNX (the stream CLI's input); and
     the motion read back from it. The synthetic arms reach 1.4 rad/s: at
     half speed the robot follows within its 1.75 rad/s limits even when the
-    simulation runs at half real time on a loaded machine."""
+    simulation runs at half real time on a loaded machine. The default
+    window: at rest, then the arms rise, up to 0.8 rad/s at its end."""
     import dataclasses
 
     from icub_teleop.motion.load import load_motion
@@ -148,14 +149,54 @@ def expected_stream(motion: HumanMotion, spec: str, character_id: int = 0
     return inj, dec.stats, samples
 
 
-def sender_counts(line: str) -> dict[str, int]:
-    """The counters of `icub-teleop stream`'s last line ("sent N samples
-    (D datagrams ...); injected: 3 lost, ...")."""
+def sender_counts(stdout: str) -> dict[str, int]:
+    """The counters of `icub-teleop stream`'s last line: samples, datagrams,
+    and what it injected ("lost", "duplicated", ..., datagrams; "samples
+    lost", "samples in dropouts", "samples held in bursts")."""
+    line = stdout.strip().splitlines()[-1]
     out = {"samples": int(re.search(r"sent (\d+) samples", line).group(1)),
            "datagrams": int(re.search(r"\((\d+) datagrams", line).group(1))}
-    for n, what in re.findall(r"(\d+) ([a-zA-Z]+(?: in dropouts| held in bursts)?)", line):
-        out.setdefault(what, int(n))
+    m = re.search(r"injected: (.*) \(datagrams; samples: (.*)\)", line)
+    if m:
+        for prefix, group in (("", m.group(1)), ("samples ", m.group(2))):
+            for part in group.split(", "):
+                n, name = part.split(" ", 1)
+                out[prefix + name] = int(n)
     return out
+
+
+def check_live_run(r: "LiveRun", motion: HumanMotion, spec: str) -> dict:
+    """What every live fault run must show: completed, not fallen, every
+    command inside the envelope; the stream CLI injected what the same
+    injector does offline and the receiver counted exactly what that
+    datagram sequence implies; every received sample was checked by the
+    mapper. Returns the sender's counters."""
+    s = r.summary
+    assert s["completed"], s["reason"]
+    assert s["fell"] is False
+    c = s["command"]
+    assert c["finite"] and c["positions_inside_range"] and c["velocities_inside_limits"]
+    sent = sender_counts(r.sender_out[-1])
+    inj, expected, _ = expected_stream(motion, spec)
+    assert sent["samples"] == motion.num_samples
+    assert sent["datagrams"] == inj.counts.datagrams_out
+    names = {"lost": "lost", "duplicated": "duplicated", "reordered": "reordered",
+             "in dropouts": "dropout", "bursts": "bursts", "NaN": "nan_samples",
+             "inf": "inf_samples", "jumps": "jump_samples", "quaternions": "quat_samples",
+             "far": "far_samples", "restarts": "restarts", "samples lost": "lost_samples"}
+    for printed, field in names.items():
+        if printed in sent:
+            assert sent[printed] == getattr(inj.counts, field), printed
+    rx = r.receiver_stats
+    assert rx.datagrams == inj.counts.datagrams_out  # all of them, before the run ended
+    for k in ("samples", "lost", "duplicates", "out_of_order", "restarts", "incomplete",
+              "rejected", "bad_samples", "late_parts", "other_character"):
+        assert getattr(rx, k) == getattr(expected, k), k
+    assert s["input"]["stream"]["samples"] == rx.samples
+    m = mapper_counts(r.signals)
+    assert m["mapped"] + m["rejected"] + 1 == rx.samples  # + the start it confirmed
+    assert s["input"]["rejected_by_reason"] == m["by_reason"]
+    return sent
 
 
 def mapper_counts(signals: dict) -> dict:
