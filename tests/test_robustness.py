@@ -554,3 +554,54 @@ def test_atomic_writes_leave_the_old_file_or_the_new_one_never_a_torn_one(tmp_pa
     atomic_write_npz(npz, {"a": np.arange(3.0), "a.t": np.zeros(3)})
     assert np.load(npz)["a"].tolist() == [0.0, 1.0, 2.0]
     assert sorted(os.listdir(tmp_path)) == ["signals.npz", "summary.json"]  # no temp files
+
+
+ANY_REF = st.one_of(st.floats(-10.0, 10.0), st.sampled_from([np.nan, np.inf, -np.inf, 1e300,
+                                                              -1e300, 0.0]))
+
+
+@pytest.fixture(scope="module")
+def lone_controller(model):
+    plant, icub = model
+    ctrl = DifferentialIkController(plant, icub, load_controller_config())
+    context = ctrl.CreateDefaultContext()
+    x0 = np.concatenate([plant.GetPositions(plant.CreateDefaultContext()),
+                         np.zeros(plant.num_velocities())])
+    ctrl.GetInputPort("plant_state").FixValue(context, x0)
+    sim = Simulator(ctrl, context)
+    sim.Initialize()
+    return ctrl, sim
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(refs=st.lists(st.tuples(hnp.arrays(np.float64, 32, elements=ANY_REF),
+                               hnp.arrays(np.float64, 32, elements=ANY_REF),
+                               hnp.arrays(np.float64, 2, elements=ANY_REF),
+                               hnp.arrays(np.float64, 2, elements=ANY_REF),
+                               hnp.arrays(np.float64, 4, elements=ANY_REF)),
+                     min_size=1, max_size=4))
+def test_the_controller_never_sends_a_non_finite_or_unsafe_command(lone_controller, refs):
+    """Arbitrary references (NaN, inf, 1e300 included) straight into the
+    controller: no exception escapes, every command is finite, inside the
+    commanded range and the speed limits; a tick that cannot be solved
+    holds the last command at rest and is counted."""
+    ctrl, sim = lone_controller
+    icub, ctx = ctrl.icub, sim.get_context()
+    i_held = ctrl.status_names().index("fallback_count")
+    for q, qd, p, v, b in refs:
+        for name, value in (("q_desired", q), ("q_desired_rate", qd), ("p_WCoM_ref", p),
+                            ("v_WCoM_ref", v), ("base_ref", b)):
+            ctrl.GetInputPort(name).FixValue(ctx, value)
+        before = ctrl.GetOutputPort("desired_state").Eval(ctx).copy()
+        held = ctrl.GetOutputPort("status").Eval(ctx)[i_held]
+        sim.AdvanceTo(ctx.get_time() + ctrl.dt)
+        cmd = ctrl.GetOutputPort("desired_state").Eval(ctx)
+        assert np.isfinite(cmd).all()
+        assert np.all(cmd[:32] >= icub.q_lower) and np.all(cmd[:32] <= icub.q_upper)
+        assert np.all(np.abs(cmd[32:]) <= icub.v_limit)
+        if ctrl.GetOutputPort("status").Eval(ctx)[i_held] > held:  # held: nothing new sent
+            np.testing.assert_array_equal(cmd[:32], before[:32])
+            assert not cmd[32:].any()
+        if not all(np.isfinite(a).all() for a in (q, qd, p, v, b)):
+            assert ctrl.GetOutputPort("status").Eval(ctx)[i_held] > held
