@@ -37,11 +37,14 @@ Output ports (all read the latched state; nothing is recomputed per Eval)
   blends].
 
 The four references (q_desired, q_desired_rate, p_WCoM_desired, base_ref)
-go through the ReferenceSmoother: when no good sample came for the longer of
+go through the ReferenceSmoother: between samples q_desired moves on at its
+rate (first-order hold); when no good sample came for the longer of
 `rate_hold_s` and `hold_after_frames` sample intervals, they hold (q_desired
 coasting to rest while its rate ramps to zero over `rate_decay_s`); when
 good samples return, or after rejected ones, they blend back in over
-`blend_s`. Nothing jumps.
+`blend_s` (slower if the joint speed limits require). Nothing jumps. A live
+mapper (no human start given) also blends its first sample in and scales
+the rates by the measured stream-to-simulation clock ratio.
 
 The states (the Retargeter's RetargetingState and the SmootherState,
 abstract) are updated by a periodic unrestricted update every
