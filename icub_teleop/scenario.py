@@ -184,6 +184,10 @@ class Scenario:
         if m.start_s < 0 or m.end_s < 0 or (m.end_s and m.end_s <= m.start_s):
             raise ScenarioError(f"scenario {self.name}: need 0 <= motion.start_s < motion.end_s "
                                 f"(or end_s 0), got {m.start_s}, {m.end_s}")
+        if self.motion.is_live and self.motion.fault:
+            raise ScenarioError(f"scenario {self.name}: motion.fault (--fault) injects faults "
+                                "into a replayed recording; for a live stream inject them at "
+                                "the sender: icub-teleop stream --fault")
         if self.kinematic and self.mode != "teleop":
             raise ScenarioError(f"scenario {self.name}: kinematic mode needs mode: teleop")
         try:

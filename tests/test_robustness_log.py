@@ -175,3 +175,12 @@ def _start_joints(scenario) -> np.ndarray:
     from icub_teleop.start_posture import load_start_posture
 
     return load_start_posture(scenario.robot).joint_vector()
+
+
+def test_fault_injection_into_a_live_run_is_refused_with_one_line(tmp_path):
+    proc = subprocess.run(cli("run", "live", "--fault", "nan=0.1", "--duration", "1",
+                              "--out", str(tmp_path / "run")),
+                          cwd=REPO, env=env(), capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "icub-teleop stream --fault" in proc.stderr
+    assert not (tmp_path / "run").exists()
