@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .balance_monitor import SLICES as BAL
+from .plots import polygon_outline
 from .run import run_scenario
 from .scenario import load_scenario
 
@@ -66,16 +67,6 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def _polygon(sig):
-    V = sig["support_polygon"].T
-    for row in V:
-        pts = row.reshape(-1, 2)
-        pts = pts[np.all(np.isfinite(pts), axis=1)]
-        if len(pts) >= 3:
-            return np.vstack([pts, pts[:1]])
-    return None
-
-
 def figures(results: dict, out_dir: Path) -> None:
     import matplotlib
 
@@ -100,7 +91,7 @@ def figures(results: dict, out_dir: Path) -> None:
             else:
                 keep = np.ones_like(t, dtype=bool)
             if tag == "zmp":
-                poly = _polygon(sig)
+                poly = polygon_outline(sig)
                 if poly is not None:
                     ax.fill(poly[:, 0], poly[:, 1], color="0.85", label="support polygon", zorder=0)
                 ax6.plot(sig["com_desired.t"], sig["com_desired"][1], color="tab:red",

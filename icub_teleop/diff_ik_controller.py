@@ -591,18 +591,14 @@ def MakeKinematicPlant(robot_config=None) -> tuple[MultibodyPlant, IcubModel]:
     """iCub alone in a continuous, geometry-free plant in its start posture
     (default positions): for the controller's model, tests and benchmarks."""
     from .robot import AddIcub, load_robot_config
-    from .start_posture import load_start_posture
+    from .start_posture import load_start_posture, set_default_start_posture
 
     cfg = robot_config or load_robot_config()
     plant = MultibodyPlant(0.0)
     instance = AddIcub(plant, None, cfg)
     plant.Finalize()
     icub = IcubModel.from_plant(plant, instance, cfg)
-    posture = load_start_posture(cfg.robot)
-    base = plant.GetBodyByName(icub.base_body_name, instance)
-    plant.SetDefaultFloatingBaseBodyPose(base, posture.X_WB())
-    for name, q in zip(icub.joint_names, posture.joint_vector()):
-        plant.GetJointByName(name, instance).set_default_angle(q)
+    set_default_start_posture(plant, icub, load_start_posture(cfg.robot))
     return plant, icub
 
 

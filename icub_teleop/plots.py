@@ -36,7 +36,7 @@ def _t(signals, name):
     return signals[f"{name}.t"]
 
 
-def _polygon_outline(signals):
+def polygon_outline(signals):
     """The double-support polygon of the run's first contact sample, from the
     logged polygon vertices (NaN-padded), or None."""
     if "support_polygon" not in signals:
@@ -57,7 +57,7 @@ def plot_zmp(signals, out: Path, title=""):
     zmp_lipm = b[:, BAL["p_WZmp_lipm"]]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     ax = axes[0]
-    poly = _polygon_outline(signals)
+    poly = polygon_outline(signals)
     if poly is not None:
         ax.fill(poly[:, 0], poly[:, 1], color="0.85", label="support polygon")
     ax.plot(zmp_lipm[:, 0], zmp_lipm[:, 1], color="tab:red", lw=1, label="ZMP (measured CoM, LIPM)")
@@ -112,7 +112,7 @@ def plot_com_zmp(signals, out: Path, title=""):
     plt = _mpl()
     b = signals["balance"].T
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    poly = _polygon_outline(signals)
+    poly = polygon_outline(signals)
     for ax, (label, data) in zip(axes, (("CoM", b[:, BAL["p_WCoM"]][:, :2]),
                                         ("ZMP", b[:, BAL["p_WZmp_lipm"]]))):
         if poly is not None:

@@ -91,6 +91,17 @@ def set_start_posture(plant: MultibodyPlant, context, icub: IcubModel,
     plant.SetVelocities(context, np.zeros(plant.num_velocities()))
 
 
+def set_default_start_posture(plant: MultibodyPlant, icub: IcubModel,
+                              posture: StartPosture, X_WB: Optional[RigidTransform] = None
+                              ) -> None:
+    """Make the posture the plant's default state (every new context starts
+    in it); X_WB overrides the base pose (e.g. raised for a drop test)."""
+    base = plant.GetBodyByName(icub.base_body_name, icub.model_instance)
+    plant.SetDefaultFloatingBaseBodyPose(base, X_WB if X_WB is not None else posture.X_WB())
+    for name, q in zip(icub.joint_names, posture.joint_vector()):
+        plant.GetJointByName(name, icub.model_instance).set_default_angle(q)
+
+
 def sole_centre_S(cfg: RobotConfig) -> np.ndarray:
     """Centre of the sole rectangle in the sole frame [m]."""
     f = cfg.feet

@@ -13,7 +13,7 @@ from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, Multibody
 from pydrake.systems.framework import DiagramBuilder
 
 from .robot import AddGround, AddIcub, IcubModel, RobotConfig, load_robot_config
-from .start_posture import StartPosture, load_start_posture
+from .start_posture import StartPosture, load_start_posture, set_default_start_posture
 
 
 @dataclass
@@ -45,10 +45,7 @@ def AddIcubStation(builder: DiagramBuilder, plant_config: MultibodyPlantConfig,
     posture = load_start_posture(cfg.robot)
     X_WB = posture.X_WB()
     X_WB = RigidTransform(X_WB.rotation(), X_WB.translation() + [0, 0, base_height_offset_m])
-    base = plant.GetBodyByName(icub.base_body_name, instance)
-    plant.SetDefaultFloatingBaseBodyPose(base, X_WB)
-    for name, q in zip(icub.joint_names, posture.joint_vector()):
-        plant.GetJointByName(name, instance).set_default_angle(q)
+    set_default_start_posture(plant, icub, posture, X_WB)
     return Station(plant, scene_graph, icub, posture, X_WB)
 
 

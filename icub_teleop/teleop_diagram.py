@@ -43,7 +43,7 @@ from .robustness import command_summary, controller_hold_monitor, input_summary
 from .robot import JOINT_NAMES, AddIcub, IcubModel, joint_groups, load_robot_config
 from .run import BuiltDiagram, add_balance_monitor, add_meshcat_visualizer, add_pushes
 from .scenario import Scenario
-from .start_posture import load_start_posture
+from .start_posture import load_start_posture, set_default_start_posture
 from .station import AddIcubStation, Station
 from .support_phase import SupportPhaseManager, support_phase_summary
 from .zmp_corrector import ZmpCorrector
@@ -344,10 +344,7 @@ def _AddKinematicStation(builder: DiagramBuilder, robot_cfg) -> Station:
     plant.Finalize()
     icub = IcubModel.from_plant(plant, instance, robot_cfg)
     posture = load_start_posture(robot_cfg.robot)
-    base = plant.GetBodyByName(icub.base_body_name, instance)
-    plant.SetDefaultFloatingBaseBodyPose(base, posture.X_WB())
-    for name, q in zip(icub.joint_names, posture.joint_vector()):
-        plant.GetJointByName(name, instance).set_default_angle(q)
+    set_default_start_posture(plant, icub, posture)
     to_pose = builder.AddSystem(MultibodyPositionToGeometryPose(plant))
     to_pose.set_name("to_geometry_pose")
     builder.Connect(to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
