@@ -12,8 +12,11 @@ from icub_teleop.scenario import ScenarioError, load_scenario, scenario_names
 @pytest.mark.parametrize("name", scenario_names())
 def test_every_scenario_loads_and_runs_briefly(name, tmp_path):
     sc = load_scenario(name)
-    if sc.mode == "teleop" and getattr(sc, "requires_input", False):
-        pytest.skip(f"{name} needs --input")
+    if sc.requires_input:  # `replay`: give it the synthetic operator
+        sc.motion.source = "synthetic:n_pose"
+        sc.requires_input = False
+    if sc.motion.is_live:  # `live`: an ephemeral port (nothing streams)
+        sc.motion.source = "udp://127.0.0.1:0"
     sc.duration_s = 0.1
     sc.log.replay_html = False
     sc.log.plots = False

@@ -82,3 +82,15 @@ def test_the_papers_operator_recordings(take, shared_data, tmp_path_factory):
     s, _, _ = _run(tmp_path_factory, take, source=str(path),
                    duration=15.0 if take == "Nhandling" else None)
     _check_balanced(s)
+
+
+@pytest.mark.slow
+def test_the_robot_follows_the_arms_motion_with_its_feet_flat(tmp_path_factory):
+    """Issue 6: both arms through their ranges (the synthetic `arms`, 38 s),
+    the standing robot tracking the retargeted upper body."""
+    s, _, _ = _run(tmp_path_factory, "arms", source="synthetic:arms")
+    assert s["completed"] and s["fell"] is False
+    assert s["max_foot_tilt_deg"] < 0.5
+    assert s["upper_body_rmse_deg"] < 2.0
+    # the arms really went through their ranges: the robot's clamped there
+    assert s["joints_clamped"].get("l_shoulder_pitch", 0) > 0
