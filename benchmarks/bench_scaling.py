@@ -60,17 +60,20 @@ print(json.dumps({"load_s": dt, "peak_rss_added_mb": (after - before) / 1024.0,
 
 
 def tick_scaling(ticks: int) -> dict:
+    from icub_teleop.diff_ik_controller import load_controller_config
+
     from . import bench_controller
 
+    solver = load_controller_config().solver
     out = {"levels": {}, "tasks": {}}
     for n, stack in LEVEL_STACKS.items():
         log(f"scaling: {n} level(s), {ticks} ticks")
-        r = bench_controller.run_ours("active_set", ticks, stack=stack)
+        r = bench_controller.run_ours(solver, ticks, stack=stack)
         out["levels"][n] = {"stack": stack, "tick_ms": r["tick_ms"],
                             "levels_ms": r["levels_ms"]}
     for n, stack in TASK_STACKS.items():
         log(f"scaling: {n} tasks, {ticks} ticks")
-        r = bench_controller.run_ours("active_set", ticks, stack=stack)
+        r = bench_controller.run_ours(solver, ticks, stack=stack)
         out["tasks"][n] = {"stack": stack, "tick_ms": r["tick_ms"]}
     return out
 

@@ -62,6 +62,8 @@ def chain_ticks(stack: str, repeats: int, end_s: float) -> dict:
 
 
 def run(quick: bool = False) -> dict:
+    from icub_teleop.diff_ik_controller import load_controller_config
+
     from . import bench_controller
 
     ticks = 300 if quick else 1500
@@ -88,7 +90,8 @@ def run(quick: bool = False) -> dict:
             pink[b] = bench_controller.run_pink(ticks, b)
         for name, stack in _stacks().items():
             log(f"tick: DifferentialIkController, {name} stack, {ticks} ticks")
-            details["ik"][name] = bench_controller.run_ours("active_set", ticks, stack=stack)
+            details["ik"][name] = bench_controller.run_ours(load_controller_config().solver,
+                                                            ticks, stack=stack)
         details["pink"] = pink
     best = min(pink, key=lambda b: pink[b]["tick_ms"]["median"]) if pink else None
     details["pink_best_backend"] = best

@@ -18,7 +18,14 @@ tasks.JointLimits). Within a level the tasks add with their weights (soft
 priority); `/` between levels is the strict (hard) priority.
 
 Solvers (`solver=`), all on the same problem:
-- "active_set" (default): an exact active-set method on the box plus the
+- "daqp" (default): DAQP (Arnstrom, Bemporad, Axehill 2022), a dual
+  active-set method in C on the level as one QP (the box as simple bounds,
+  the higher levels' rows as equalities), warm-started with the previous
+  tick's active set; its answer is checked as the others' and a level it
+  does not solve goes to "active_set", then to Clarabel, counted. It is the
+  fastest here (benchmarks/bench_controller.py): ~17 us per level against
+  ~90 us for "active_set", with the same optimum (to ~1e-9 relative).
+- "active_set": an exact active-set method on the box plus the
   equalities (`solve_box_eq_qp`). Each level first tries the previous
   tick's working set (one KKT solve; accepted only if it satisfies the KKT
   conditions, then it is the optimum) and repairs a wrong guess with a few
@@ -46,6 +53,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Optional
 
+import daqp
 import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
 from scipy.linalg.lapack import dposv as _dposv
@@ -60,7 +68,7 @@ from pydrake.solvers import (
 
 from .tasks import RobotKinematics, Task
 
-SOLVERS = ("active_set", "osqp", "clarabel", "eqp_osqp")
+SOLVERS = ("daqp", "active_set", "osqp", "clarabel", "eqp_osqp")
 
 
 # ---------------------------------------------------------------- parser
@@ -466,6 +474,40 @@ def solve_box_eq_qp(H: np.ndarray, g: np.ndarray, C: Optional[np.ndarray],
     return BoxQpResult(x, False, it, at_lo, at_hi)
 
 
+# ---------------------------------------------------------------- DAQP path
+class _DaqpLevel:
+    """One level for DAQP: min 1/2 x'Hx + g'x over all n variables, the box
+    as DAQP's simple bounds (free variables at +-DAQP_INF) and the higher
+    levels' rows C x = d as equality constraints (sense 5: immutable,
+    active). Arrays allocated once; each tick only fills them. Tolerances
+    1e-12 (DAQP's defaults, 1e-6, leave box violations of ~1e-6 rad/s)."""
+
+    INF = 1e30  # DAQP_INF: a bound at or beyond it is absent
+    SETTINGS = {"primal_tol": 1e-12, "dual_tol": 1e-12}
+
+    def __init__(self, n: int, num_eq: int) -> None:
+        self.n, self.m = n, num_eq
+        self.upper = np.empty(n + num_eq)
+        self.lower = np.empty(n + num_eq)
+        self.sense = np.zeros(n + num_eq, dtype=np.int32)
+        self.no_rows = np.zeros((0, n))
+
+    def solve(self, H, g, C, d, lo_all, hi_all) -> tuple[Optional[np.ndarray], int]:
+        """(the level's optimum (n,), or None when DAQP reports no solution;
+        DAQP's iterations)."""
+        n = self.n
+        np.minimum(hi_all, self.INF, out=self.upper[:n])
+        np.maximum(lo_all, -self.INF, out=self.lower[:n])
+        if self.m:
+            self.upper[n:] = d
+            self.lower[n:] = d
+        self.sense[:n] = 0
+        self.sense[n:] = 5
+        x, _, flag, info = daqp.solve(H, g, C if self.m else self.no_rows, self.upper,
+                                      self.lower, self.sense, **self.SETTINGS)
+        return (x if flag >= 1 else None), int(info["iterations"])
+
+
 # ---------------------------------------------------------------- MathematicalProgram path
 class _MpLevel:
     """One level as a MathematicalProgram built once; bindings updated in place."""
@@ -518,8 +560,9 @@ class HqpResult:
     v: np.ndarray  # (n,) the solution (that of the last level solved)
     ok: np.ndarray  # (L,) bool: level solved
     residual: np.ndarray  # (L,) sqrt(sum_i w_i |J_i v - b_i|^2) at v, per level
-    iterations: np.ndarray  # (L,) active-set iterations (0 for the MP solvers)
-    fallback: np.ndarray  # (L,) bool: active set handed the level to Clarabel
+    iterations: np.ndarray  # (L,) active-set iterations, DAQP's or ours (0 for the MP solvers)
+    fallback: np.ndarray  # (L,) bool: the level's first solver did not solve it (daqp ->
+    #                       active_set -> Clarabel, active_set -> Clarabel)
     jacobian_ms: float  # task evaluation (Jacobians, errors) [ms]
     level_ms: np.ndarray  # (L,) each level's build + solve [ms]
 
@@ -535,7 +578,7 @@ class HierarchicalQp:
     Per tick: `solve(kin, lower, upper)` with lower/upper the bounds (len(bounded),)."""
 
     def __init__(self, levels: Sequence[Sequence[tuple[Task, float]]], num_velocities: int,
-                 bounded: np.ndarray, *, damping: float = 1e-4, solver: str = "active_set",
+                 bounded: np.ndarray, *, damping: float = 1e-4, solver: str = "daqp",
                  osqp_eps: float = 1e-7) -> None:
         if not levels or any(len(lev) == 0 for lev in levels):
             raise ValueError("a stack needs at least one level, each with at least one task")
@@ -575,6 +618,7 @@ class HierarchicalQp:
         opts.SetOption(OsqpSolver().solver_id(), "polishing", 0)
         opts.SetOption(OsqpSolver().solver_id(), "verbose", 0)
         mp_solver = "clarabel" if solver == "active_set" else solver
+        self._daqp = [_DaqpLevel(self.n, int(self.row_start[k])) for k in range(len(self.levels))]
         self._mp = [_MpLevel(self.n, self.bounded, int(self.row_start[k]), mp_solver, opts)
                     for k in range(len(self.levels))]
 
@@ -646,7 +690,11 @@ class HierarchicalQp:
             C = A[:r0] if k else None
             d = C @ x if k else None
             xk, good = None, False
-            if self.solver == "active_set":
+            if self.solver == "daqp":
+                xk, iters[k] = self._daqp[k].solve(H, g, C, d, lo_all, hi_all)
+                good = self._valid(xk, C, d, lower, upper, 1e-9, 1e-8)
+                fallback[k] = not good
+            if not good and self.solver in ("daqp", "active_set"):
                 res = solve_box_eq_qp(H, g, C, d, lo_all, hi_all, x, guess=self._guess[k])
                 self._guess[k] = (res.at_lower, res.at_upper) if res.success else None
                 iters[k] = res.iterations
