@@ -11,6 +11,7 @@ are read-only).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,6 +73,26 @@ class SupportPolygon:
         for name, arr in (("vertices", V), ("A", A), ("b", b)):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+        object.__setattr__(self, "_shrunk", {})
+
+    @classmethod
+    def _of_hull(cls, V: list, A: list, b: list) -> "SupportPolygon":
+        """The polygon of convex_hull's own lists (K >= 3 CCW vertices [m],
+        their edge normals and offsets [m]): __post_init__'s checks on
+        Python floats (the shapes hold by construction; finite vertices, the
+        normals' finiteness and unit norm can fail on an overflow), the
+        arrays made here, so without its defensive copies."""
+        if not all(map(math.isfinite, [c for row in V + A for c in row] + b)):
+            raise ValueError("support polygon has non-finite vertices or halfspaces")
+        if not all(abs(math.sqrt(nx * nx + ny * ny) - 1.0) <= 1e-9 + 1e-5 for nx, ny in A):
+            raise ValueError("support polygon halfspace rows must have unit norm")
+        poly = object.__new__(cls)
+        for name, rows in (("vertices", V), ("A", A), ("b", b)):
+            arr = np.array(rows, dtype=float)
+            arr.setflags(write=False)
+            object.__setattr__(poly, name, arr)
+        object.__setattr__(poly, "_shrunk", {})
+        return poly
 
     @property
     def num_edges(self) -> int:
@@ -103,6 +124,8 @@ def _halfspaces_of_ccw(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # results are immutable): the callers that ask for the same polygon tick after
 # tick (sole corners rounded to 0.1 mm: BalanceMonitor, the support phases,
 # the ZMP corrector) get the same object back. Small, cleared when full.
+# Besides, each SupportPolygon keeps its own shrinks by margin (`_shrunk`,
+# not a field: a cache), which the same polygon object asks for every tick.
 _MEMO_SIZE = 64
 _hull_memo: dict = {}
 _shrink_memo: dict = {}
@@ -135,7 +158,15 @@ def convex_hull(points_xy: np.ndarray, tol: float = _GEOM_TOL_M) -> SupportPolyg
 
 
 def _convex_hull(P: np.ndarray, tol: float) -> SupportPolygon:
-    """convex_hull without the memo."""
+    """convex_hull without the memo.
+
+    The points are few (a handful of sole corners): the construction runs on
+    Python floats, which is the same IEEE double arithmetic as numpy's
+    elementwise operations without their per-call overhead (the results are
+    bit-identical to the array formulation: squared distances dx*dx + dy*dy,
+    the lexicographic sort, normals divided by sqrt(nx*nx + ny*ny), offsets
+    0 + nx*x + ny*y as einsum sums them).
+    """
     if P.ndim != 2 or P.shape[1] < 2:
         raise ValueError(f"points must be an (N, 2) array, got shape {P.shape}")
     P = P[:, :2]
@@ -143,31 +174,15 @@ def _convex_hull(P: np.ndarray, tol: float) -> SupportPolygon:
         raise ValueError("support points contain NaN or inf")
     if P.shape[0] < 3:
         raise DegeneratePolygonError(f"{P.shape[0]} point(s) span no area; need >= 3 non-collinear")
-    # Merge points closer than tol (greedy, in input order; N is small).
-    D2 = np.sum((P[:, None, :] - P[None, :, :]) ** 2, axis=2)
-    close = D2 <= tol * tol
-    if np.count_nonzero(close) > P.shape[0]:  # some pair off the diagonal; else nothing to merge
-        keep = np.ones(P.shape[0], dtype=bool)
-        for i in range(P.shape[0]):
-            if keep[i]:
-                dup = close[i].copy()
-                dup[: i + 1] = False
-                keep[dup] = False
-        P = P[keep]
-    P = P[np.lexsort((P[:, 1], P[:, 0]))]
-    # The chains on Python floats: the same IEEE double arithmetic as on
-    # numpy scalars, without their per-element overhead.
-    pts: list[list[float]] = P.tolist()
-
-    def cross(o: list[float], a: list[float], c: list[float]) -> float:
-        return (a[0] - o[0]) * (c[1] - o[1]) - (a[1] - o[1]) * (c[0] - o[0])
+    pts = _merge_close(P.tolist(), tol)
+    pts.sort()  # by x, then y (stable, like np.lexsort)
 
     def chain(points: list[list[float]]) -> list[list[float]]:
         # Exact predicate here (a tolerance would break the sort order's
         # assumptions); near-collinear vertices are removed afterwards.
         out: list[list[float]] = []
         for p in points:
-            while len(out) >= 2 and cross(out[-2], out[-1], p) <= 0.0:
+            while len(out) >= 2 and _cross(out[-2], out[-1], p) <= 0.0:
                 out.pop()
             out.append(p)
         return out
@@ -180,22 +195,81 @@ def _convex_hull(P: np.ndarray, tol: float) -> SupportPolygon:
     while changed and len(hull) >= 3:
         changed = False
         for i in range(len(hull)):
-            o, a, c = hull[i - 1], hull[i], hull[(i + 1) % len(hull)]
-            if abs(cross(o, a, c)) <= tol * float(np.hypot(c[0] - o[0], c[1] - o[1])):
+            if _near_line(hull[i - 1], hull[i], hull[(i + 1) % len(hull)], tol):
                 del hull[i]
                 changed = True
                 break
     if len(hull) < 3:
         raise DegeneratePolygonError(
             f"support points are collinear or coincident (hull has {len(hull)} vertex/vertices)")
+    if _is_sliver(hull, tol):  # thinner than tol everywhere
+        a = _shoelace_area(np.array(hull))
+        raise DegeneratePolygonError(
+            f"support polygon has zero area ({a:.3g} m^2, thinner than {tol} m)")
+    # Unit outward normals (ey, -ex) / |e| of the edges e and their offsets
+    # (as _halfspaces_of_ccw computes them).
+    A, b = [], []
+    for (x0, y0), (x1, y1) in zip(hull, hull[1:] + hull[:1]):
+        nx, ny = y1 - y0, -(x1 - x0)
+        norm = math.sqrt(nx * nx + ny * ny)
+        if norm == 0.0:  # numpy: a NaN normal, refused by SupportPolygon
+            raise ValueError("support polygon has non-finite vertices or halfspaces")
+        nx, ny = nx / norm, ny / norm
+        A.append([nx, ny])
+        b.append(0.0 + nx * x0 + ny * y0)  # einsum's sum starts at +0.0 (b is never -0.0)
+    return SupportPolygon._of_hull(hull, A, b)
+
+
+def _merge_close(pts: list[list[float]], tol: float) -> list[list[float]]:
+    """The points [m] without those closer than tol [m] to an earlier kept
+    one (greedy, in input order; N is small)."""
+    tol2 = tol * tol
+    keep = [True] * len(pts)
+    for i, (xi, yi) in enumerate(pts):
+        if keep[i]:
+            for j in range(i + 1, len(pts)):
+                if keep[j]:
+                    dx, dy = xi - pts[j][0], yi - pts[j][1]
+                    if dx * dx + dy * dy <= tol2:
+                        keep[j] = False
+    return [p for p, k in zip(pts, keep) if k]
+
+
+def _cross(o: list[float], a: list[float], c: list[float]) -> float:
+    """z of (a - o) x (c - o) [m^2]: > 0 for a left turn o -> a -> c."""
+    return (a[0] - o[0]) * (c[1] - o[1]) - (a[1] - o[1]) * (c[0] - o[0])
+
+
+def _near_line(o: list[float], a: list[float], c: list[float], tol: float) -> bool:
+    """Is a within tol [m] of the line through o and c: |cross| <= tol |c - o|
+    (|c - o| by np.hypot). Decided without it when |cross| exceeds the bound
+    2 tol (|dx| + |dy|) >= tol hypot(dx, dy), i.e. for every clear turn."""
+    dx, dy = c[0] - o[0], c[1] - o[1]
+    cross = abs(_cross(o, a, c))
+    if cross > 2.0 * tol * (abs(dx) + abs(dy)):
+        return False
+    return cross <= tol * float(np.hypot(dx, dy))
+
+
+def _is_sliver(hull: list[list[float]], tol: float) -> bool:
+    """area <= tol diameter / 2 (shoelace area [m^2] and largest vertex
+    distance [m], computed on arrays). Decided on Python floats when the area
+    clearly exceeds the bound: the two summation orders of the area differ
+    by far less than err, and the bounding box's w + h bounds the diameter."""
+    K = len(hull)
+    if 0.0 <= tol < math.inf and K <= 64:
+        xs = [p[0] for p in hull]
+        ys = [p[1] for p in hull]
+        terms = [(xs[i - 1] * ys[i], xs[i] * ys[i - 1]) for i in range(K)]
+        a = 0.5 * sum(u - v for u, v in terms)
+        err = 1e-14 * (K + 2) * sum(abs(u) + abs(v) for u, v in terms)
+        diameter_bound = 1.01 * ((max(xs) - min(xs)) + (max(ys) - min(ys)))
+        if a - err > 0.5 * tol * diameter_bound:
+            return False
     V = np.array(hull)
     a = _shoelace_area(V)
     diameter = float(np.max(np.linalg.norm(V[:, None, :] - V[None, :, :], axis=2)))
-    if a <= 0.5 * tol * diameter:  # thinner than tol everywhere: a sliver
-        raise DegeneratePolygonError(
-            f"support polygon has zero area ({a:.3g} m^2, thinner than {tol} m)")
-    A, b = _halfspaces_of_ccw(V)
-    return SupportPolygon(vertices=V, A=A, b=b)
+    return a <= 0.5 * tol * diameter
 
 
 def from_points(points_xy: np.ndarray) -> SupportPolygon:
@@ -295,7 +369,16 @@ def shrink(poly: SupportPolygon, margin) -> SupportPolygon:
     Edges that vanish are dropped (the result is the intersection of the
     offset halfspaces). Raises DegeneratePolygonError when the margin leaves
     no area (margin >= the inradius), ValueError for a negative margin.
+    Memoised: on the polygon object (by margin), then on the values.
     """
+    # first the polygon's own results by margin (a float or tuple: hashable)
+    shrunk = getattr(poly, "_shrunk", None)
+    try:
+        hit = shrunk.get(margin) if shrunk is not None else None
+    except TypeError:  # an unhashable margin (an array)
+        shrunk = hit = None
+    if hit is not None:
+        return hit
     m = np.atleast_1d(np.asarray(margin, dtype=float))
     if m.shape not in ((1,), (2,)) or not np.all(np.isfinite(m)) or np.any(m < 0.0):
         raise ValueError(f"shrink margin must be finite and >= 0 m (a float or (m_x, m_y)), "
@@ -303,7 +386,10 @@ def shrink(poly: SupportPolygon, margin) -> SupportPolygon:
     if np.all(m == 0.0):
         return poly
     key = (poly.vertices.tobytes(), poly.A.tobytes(), poly.b.tobytes(), m.tobytes())
-    return _memo(_shrink_memo, key, lambda: _shrink(poly, m, margin))
+    out = _memo(_shrink_memo, key, lambda: _shrink(poly, m, margin))
+    if shrunk is not None:
+        shrunk[margin] = out
+    return out
 
 
 def _shrink(poly: SupportPolygon, m: np.ndarray, margin) -> SupportPolygon:

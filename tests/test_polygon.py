@@ -82,7 +82,8 @@ def test_hull_matches_scipy_and_contains_all_points(points):
         poly = convex_hull(P)
     except DegeneratePolygonError:
         # only slivers no thicker than the 1 nm tolerance are refused
-        assert 2 * ref_area / diameter <= 4e-9
+        # (multiplied out: points a few 1e-217 m apart have diameter 0.0)
+        assert 2 * ref_area <= 4e-9 * diameter
         return
     _check_valid(poly)
     # points within the 1 nm tolerance of the hull may be merged into it
