@@ -69,6 +69,7 @@ in position or velocity).
 """
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -105,6 +106,7 @@ CONTACT_MODE_NAMES = ("double", "left", "right")
 
 _FOOT = (SEGMENT_INDEX["LeftFoot"], SEGMENT_INDEX["RightFoot"])
 _TOE = (SEGMENT_INDEX["LeftToe"], SEGMENT_INDEX["RightToe"])
+_FOOT_ROWS, _TOE_ROWS = np.array(_FOOT), np.array(_TOE)  # index arrays (list indexing converts per call)
 _PELVIS = SEGMENT_INDEX["Pelvis"]
 # MVN Euler angles are within (-pi, pi] (|x| <= pi/2); beyond this a frame is corrupt.
 _MAX_ABS_ANGLE = math.pi + 1e-6
@@ -398,47 +400,66 @@ def wrap_angle(a):
     return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
 
 
+def _wrap_angle_float(a: float) -> float:
+    """wrap_angle of one angle [rad] on Python floats: float % is np.mod's
+    algorithm (fmod, then the divisor's sign), so the same bits."""
+    return math.pi - (math.pi - a) % (2.0 * math.pi)
+
+
 def foot_points(p_WS: np.ndarray) -> np.ndarray:
     """(2, 3) left, right sole-centre stand-ins [m]: midpoint of the MVN Foot
     (ankle) and Toe (ball of the foot) segment origins."""
     p = np.asarray(p_WS, dtype=float)
-    return 0.5 * (p[list(_FOOT)] + p[list(_TOE)])
+    return 0.5 * (p[_FOOT_ROWS] + p[_TOE_ROWS])
 
 
 def foot_heights(p_WS: np.ndarray) -> np.ndarray:
     """(2,) left, right lowest point of Foot/Toe origins, z [m]."""
     p = np.asarray(p_WS, dtype=float)
-    return np.minimum(p[list(_FOOT), 2], p[list(_TOE), 2])
+    return np.minimum(p[_FOOT_ROWS, 2], p[_TOE_ROWS, 2])
 
 
 def forward_normal(p_WL: np.ndarray, p_WR: np.ndarray) -> np.ndarray:
     """(2,) unit ground normal of the left->right foot line, pointing
     forward (the line direction turned +90 deg about z)."""
     u = np.asarray(p_WR, dtype=float)[:2] - np.asarray(p_WL, dtype=float)[:2]
-    u = u / np.linalg.norm(u)
+    return _forward_normal_of(u)
+
+
+def _forward_normal_of(u: np.ndarray) -> np.ndarray:
+    """forward_normal of the (2,) left->right direction u [m]
+    (math.sqrt(u.dot(u)) is np.linalg.norm's own formula)."""
+    u = u / math.sqrt(u.dot(u))
     return np.array([-u[1], u[0]])
+
+
+def _com_on_feet_line(p_WCoM: np.ndarray, p_WL: np.ndarray, p_WR: np.ndarray
+                      ) -> tuple[float, float]:
+    """(o of eq. 4, Delta_CoM of eq. 6 [m]): com_offset and
+    com_orthogonal_displacement from one pass over the xy of the points."""
+    l = np.asarray(p_WL, dtype=float)[:2]
+    d = np.asarray(p_WR, dtype=float)[:2] - l
+    c_l = np.asarray(p_WCoM, dtype=float)[:2] - l
+    return float(c_l.dot(d) / d.dot(d)), float(c_l.dot(_forward_normal_of(d)))
 
 
 def com_offset(p_WCoM: np.ndarray, p_WL: np.ndarray, p_WR: np.ndarray) -> float:
     """Eq. (4): normalised position o of the CoM ground projection along the
     feet line, 0 at the left foot, 1 at the right (xy of 3-D points used)."""
-    c, l, r = (np.asarray(v, dtype=float)[:2] for v in (p_WCoM, p_WL, p_WR))
-    d = r - l
-    return float(np.dot(c - l, d) / np.dot(d, d))
+    return _com_on_feet_line(p_WCoM, p_WL, p_WR)[0]
 
 
 def point_on_feet_line(o: float, p_WL: np.ndarray, p_WR: np.ndarray) -> np.ndarray:
     """Eq. (5): (2,) p_L + o (p_R - p_L) [m]."""
-    l, r = (np.asarray(v, dtype=float)[:2] for v in (p_WL, p_WR))
-    return l + o * (r - l)
+    l = np.asarray(p_WL, dtype=float)[:2]
+    return l + o * (np.asarray(p_WR, dtype=float)[:2] - l)
 
 
 def com_orthogonal_displacement(p_WCoM: np.ndarray, p_WL: np.ndarray,
                                 p_WR: np.ndarray) -> float:
     """Delta_CoM of eq. (6): signed distance [m] of the CoM ground projection
     from the feet line, positive forward."""
-    c, l = (np.asarray(v, dtype=float)[:2] for v in (p_WCoM, p_WL))
-    return float(np.dot(c - l, forward_normal(p_WL, p_WR)))
+    return _com_on_feet_line(p_WCoM, p_WL, p_WR)[1]
 
 
 def map_orthogonal_displacement(delta_H: float, back_H: float, forw_H: float,
@@ -475,7 +496,7 @@ def line_extent_in_polygon(poly: polygon.SupportPolygon, p0: np.ndarray,
     An = poly.A @ n
     s = poly.b - poly.A @ p0
     lo, hi = -math.inf, math.inf
-    for a, r in zip(An, s):
+    for a, r in zip(An.tolist(), s.tolist()):
         if abs(a) < 1e-12:
             if r < 0:
                 raise ValueError("the line misses the support polygon")
@@ -497,7 +518,7 @@ def heading_rotation(R_WF: np.ndarray, forward_axis: np.ndarray) -> np.ndarray:
 
 def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
     """Rz(yaw) Ry(pitch) Rx(roll) (Drake's RollPitchYaw)."""
-    r, p, y = rpy
+    r, p, y = np.asarray(rpy, dtype=float).tolist()
     return rot_z(y) @ rot_y(p) @ rot_x(r)
 
 
@@ -630,6 +651,12 @@ class HumanStart:
         """Start frame's pelvis above the ground [m]."""
         return self.pelvis_z - self.ground_z
 
+    @functools.cached_property
+    def R_WH0(self) -> np.ndarray:
+        """(3, 3) the start heading frame: the start pelvis yaw only (its
+        forward x axis projected on the ground), z up; computed once."""
+        return heading_rotation(self.R_WPelvis, np.array([1.0, 0.0, 0.0]))
+
 
 # Why a sample is rejected: the mapper counts each (its `rejections` port).
 REJECTION_REASONS = (
@@ -671,30 +698,32 @@ def sample_problem(frame, max_position_m: float = 1000.0,
     fc = frame.foot_contacts
     if fc is not None and np.shape(fc) != (4,):
         return "bad_shape", "foot_contacts has a wrong shape"
-    if not (math.isfinite(t) and np.all(np.isfinite(ja)) and np.all(np.isfinite(p))
-            and np.all(np.isfinite(q)) and np.all(np.isfinite(c))):
+    # (the values are finite from here on: x.max() > m is np.any(x > m))
+    if not (math.isfinite(t) and np.isfinite(ja).all() and np.isfinite(p).all()
+            and np.isfinite(q).all() and np.isfinite(c).all()):
         return "non_finite", "non-finite value"
-    if np.any(np.abs(ja) > _MAX_ABS_ANGLE):
+    if ja.max() > _MAX_ABS_ANGLE or ja.min() < -_MAX_ABS_ANGLE:
         return "angle_range", "joint angle outside (-pi, pi]"
     if checks is None:
         if abs(np.linalg.norm(q[_PELVIS]) - 1.0) > _QUAT_NORM_TOL:
             return "quaternion_norm", "pelvis quaternion is not unit"
     else:
         err = np.abs(np.linalg.norm(q, axis=1) - 1.0)
-        if np.any(err > checks.max_quaternion_norm_error):
+        if err.max() > checks.max_quaternion_norm_error:
             k = int(np.argmax(err))
             return "quaternion_norm", (f"{MVN_SEGMENT_NAMES[k]} quaternion norm"
                                        f" {np.linalg.norm(q[k]):.3g} is not unit")
-    if np.any(np.abs(p) > max_position_m) or np.any(np.abs(c) > max_position_m):
+    if np.abs(p).max() > max_position_m or np.abs(c).max() > max_position_m:
         return "position_range", f"position farther than {max_position_m} m"
     if checks is not None:
         d = np.linalg.norm(np.vstack([p, c]) - p[_PELVIS], axis=1)
-        if np.any(d > checks.max_segment_distance_m):
+        if d.max() > checks.max_segment_distance_m:
             k = int(np.argmax(d))
             name = MVN_SEGMENT_NAMES[k] if k < MVN_NUM_SEGMENTS else "CoM"
             return "segment_far", f"{name} is {d[k]:.2f} m from the pelvis"
     feet = foot_points(p)
-    if np.linalg.norm(feet[1, :2] - feet[0, :2]) < _MIN_FOOT_SEPARATION_M:
+    u = feet[1, :2] - feet[0, :2]
+    if math.sqrt(u.dot(u)) < _MIN_FOOT_SEPARATION_M:  # np.linalg.norm's formula
         return "feet_coincide", "feet coincide"
     return "", ""
 
@@ -727,14 +756,14 @@ def step_problem(ja: np.ndarray, p_WS: np.ndarray, ja_prev: np.ndarray,
     n = dt * checks.reference_rate_hz  # in reference samples
     dq = np.abs(wrap_angle(np.asarray(ja, dtype=float) - ja_prev))
     lim = math.radians(checks.max_joint_step_deg) * n
-    if np.any(dq > lim):
+    if dq.max() > lim:  # np.any(dq > lim), NaN included (nan > lim is False)
         j, a = np.unravel_index(int(np.argmax(dq)), dq.shape)
         return "joint_jump", (f"{MVN_JOINT_NAMES[j]}.{'xyz'[a]} moved"
                               f" {math.degrees(dq[j, a]):.1f} deg in {dt * 1e3:.1f} ms"
                               f" (at most {math.degrees(lim):.1f})")
     dp = np.linalg.norm(np.asarray(p_WS, dtype=float) - p_prev, axis=1)
     lim = checks.max_position_step_m * n
-    if np.any(dp > lim):
+    if dp.max() > lim:
         k = int(np.argmax(dp))
         return "position_jump", (f"{MVN_SEGMENT_NAMES[k]} moved {dp[k]:.3f} m in"
                                  f" {dt * 1e3:.1f} ms (at most {lim:.3f})")
@@ -906,6 +935,7 @@ class Retargeter:
         self.yaw_B0 = float(rpy_from_matrix(robot.R_WB_start)[2])
         b = cfg.base
         self._rpy_limit = np.radians([b.max_roll_deg, b.max_pitch_deg, b.max_yaw_deg])
+        self._rpy_lower = -self._rpy_limit
 
     # -- initial state and outputs --------------------------------------
     def initial_output(self) -> RetargetingOutput:
@@ -1004,12 +1034,12 @@ class Retargeter:
         # eq. (2)-(3), clamped
         dq_H = wrap_angle(ja - start.joint_angles).reshape(-1)
         q = r.q_start + self._A @ dq_H
-        q_c = np.clip(q, r.q_lower, r.q_upper)
+        q_c = q.clip(r.q_lower, r.q_upper)
         clamped = (q_c != q).astype(np.int64)
         # eq. (4)-(7)
         feet = foot_points(p_WS)
         c = cfg.com
-        o = com_offset(frame.p_WCoM, feet[0], feet[1])
+        o, delta_H = _com_on_feet_line(frame.p_WCoM, feet[0], feet[1])  # eq. (4), (6)
         o_c = min(max(o, c.offset_range[0]), c.offset_range[1])
         p_line = point_on_feet_line(o_c, self.p_WL_R, self.p_WR_R)
         if polygon.signed_distance(self.safe_polygon, p_line) < 0:
@@ -1017,10 +1047,9 @@ class Retargeter:
             # edge a few urad off parallel to n would bound the extent at t = 0
             p_line = polygon.project(self.safe_polygon, p_line)
             inward = self._safe_centroid - p_line
-            p_line = p_line + 1e-6 * inward / max(np.linalg.norm(inward), 1e-12)
+            p_line = p_line + 1e-6 * inward / max(math.sqrt(inward.dot(inward)), 1e-12)
         t_lo, t_hi = line_extent_in_polygon(self.safe_polygon, p_line, self.n_R)
         back_H, forw_H = self.human_com_range(start)
-        delta_H = com_orthogonal_displacement(frame.p_WCoM, feet[0], feet[1])
         if c.orthogonal_reference == "start":
             d_R0 = min(max(float((r.p_WCoM_start[:2] - p_line) @ self.n_R), t_lo), t_hi)
             o2, delta_R = map_orthogonal_displacement_from_start(
@@ -1036,13 +1065,13 @@ class Retargeter:
         dz = min(max(dz, b.height_range_m[0]), b.height_range_m[1])
         # orientation: pelvis rotation since the start in the heading frame
         qp = np.asarray(frame.quat_WS, dtype=float)[_PELVIS]
-        R_WP = quat_to_matrix(qp / np.linalg.norm(qp))
-        R_WH0 = heading_rotation(start.R_WPelvis, np.array([1.0, 0.0, 0.0]))
+        R_WP = quat_to_matrix(qp / math.sqrt(qp.dot(qp)))  # np.linalg.norm's formula
+        R_WH0 = start.R_WH0
         R_delta = R_WH0.T @ R_WP @ start.R_WPelvis.T @ R_WH0
-        rpy = np.clip(rpy_from_matrix(R_delta), -self._rpy_limit, self._rpy_limit)
+        rpy = rpy_from_matrix(R_delta).clip(self._rpy_lower, self._rpy_limit)
         R_WB = self.R_WG0 @ rpy_to_matrix(rpy) @ self.R_WG0.T @ r.R_WB_start
-        roll, pitch, yaw = rpy_from_matrix(R_WB)
-        yaw = self.yaw_B0 + float(wrap_angle(yaw - self.yaw_B0))
+        roll, pitch, yaw = rpy_from_matrix(R_WB).tolist()
+        yaw = self.yaw_B0 + _wrap_angle_float(yaw - self.yaw_B0)
         base_ref = np.array([r.p_WB_start[2] + dz, roll, pitch, yaw])
         # contact mode
         lift = (foot_heights(p_WS) - start.foot_z)
@@ -1055,7 +1084,7 @@ class Retargeter:
         # stream's time codes have 1 ms resolution (4 or 5 ms apart at 240 Hz):
         # when they agree with it, the sample-counter step times the estimated
         # sample interval is used instead (no +-12 % rate jitter).
-        rate = np.zeros_like(q_c)
+        rate = np.zeros(q_c.shape)
         prev = state.last_good
         dt = None if prev is None else float(frame.t) - float(prev.t)
         if state.frames_mapped > 0 and dt is not None:
@@ -1249,8 +1278,8 @@ class ReferenceSmoother:
                     est = r if n == 0 else 0.7 * est + 0.3 * r
                     n += 1
                 ref = (now, frame_t)
-        ratio = st.clock_ratio + float(np.clip(est - st.clock_ratio, -self.CLOCK_SLEW,
-                                               self.CLOCK_SLEW))
+        ratio = st.clock_ratio + min(max(est - st.clock_ratio, -self.CLOCK_SLEW),
+                                     self.CLOCK_SLEW)
         return dataclasses.replace(st, clock_ratio=ratio, clock_estimate=est, clock_ref=ref,
                                    clock_updates=n)
 
@@ -1260,7 +1289,7 @@ class ReferenceSmoother:
     def _held(self, st: SmootherState, now: float) -> CommandedReferences:
         d, g = coast(now - st.t_coast, st.decay_s)
         q = st.q0 + d * st.v0
-        qc = np.clip(q, self.q_lower, self.q_upper)
+        qc = q.clip(self.q_lower, self.q_upper)
         v = np.where(qc == q, g * st.v0, 0.0)
         return CommandedReferences(qc, v, st.com0, st.base0)
 
@@ -1278,11 +1307,11 @@ class ReferenceSmoother:
         """The target moved on at its rate (in tick time: times the clock
         ratio) since it was mapped (first-order hold; the tick never sees
         more than hold_after_s of it)."""
-        x = CommandedReferences.of(target)
-        v = x.q_desired_rate * st.clock_ratio
-        q = x.q_desired + v * max(0.0, now - t_target)
-        qc = np.clip(q, self.q_lower, self.q_upper)
-        return dataclasses.replace(x, q_desired=qc, q_desired_rate=np.where(qc == q, v, 0.0))
+        v = target.q_desired_rate * st.clock_ratio
+        q = target.q_desired + v * max(0.0, now - t_target)
+        qc = q.clip(self.q_lower, self.q_upper)
+        return CommandedReferences(qc, np.where(qc == q, v, 0.0), target.p_WCoM_desired,
+                                   target.base_ref)
 
     def tick(self, st: SmootherState, now: float, target: RetargetingOutput,
              t_target: float, hold_after_s: float, resumed: bool,
@@ -1333,7 +1362,7 @@ class ReferenceSmoother:
                 v = (w * h.q_desired_rate + (1.0 - w) * x.q_desired_rate
                      + dw * (h.q_desired - x.q_desired))
                 refs = CommandedReferences(
-                    np.clip(q, self.q_lower, self.q_upper), v,
+                    q.clip(self.q_lower, self.q_upper), v,
                     w * h.p_WCoM_desired + (1.0 - w) * x.p_WCoM_desired,
                     w * h.base_ref + (1.0 - w) * x.base_ref)
                 return dataclasses.replace(st, refs=refs, weight=w, t_refs=now, progress=s)
@@ -1363,8 +1392,8 @@ def _frame_key(frame) -> Optional[tuple]:
 
 
 def _finite_output(out: RetargetingOutput) -> bool:
-    return bool(np.all(np.isfinite(out.q_desired)) and np.all(np.isfinite(out.p_WCoM_desired))
-                and np.all(np.isfinite(out.base_ref)) and np.all(np.isfinite(out.human_q)))
+    return bool(np.isfinite(out.q_desired).all() and np.isfinite(out.p_WCoM_desired).all()
+                and np.isfinite(out.base_ref).all() and np.isfinite(out.human_q).all())
 
 
 def retarget_motion(retargeter: Retargeter, motion: HumanMotion) -> dict[str, np.ndarray]:

@@ -15,6 +15,8 @@ MVNX exports in shared/data (every joint of every frame reproduces the file's
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .model import JOINT_NAMES, JOINT_SEGMENTS, SEGMENT_INDEX
@@ -43,8 +45,17 @@ CHILD_INDEX = np.array([SEGMENT_INDEX[c] for _, c in JOINT_SEGMENTS])
 
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
-    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3) rotation matrices."""
+    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3) rotation matrices.
+
+    One quaternion (4,) is computed on Python floats (the same IEEE
+    operations in the same order as the array code: the same bits)."""
     q = np.asarray(quat, dtype=float)
+    if q.shape == (4,):
+        w, x, y, z = q.tolist()
+        return np.array([
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     R = np.empty(q.shape[:-1] + (3, 3))
     R[..., 0, 0] = 1 - 2 * (y * y + z * z)
@@ -88,7 +99,19 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
     return q * np.where(q[..., :1] < 0, -1.0, 1.0)
 
 
+def _scalar(a) -> bool:
+    """a is one angle (a number or a 0-d array)."""
+    return isinstance(a, (float, int)) or (isinstance(a, np.ndarray) and a.ndim == 0)
+
+
+# One angle: the matrix from math.cos/sin (the same values as numpy's for
+# float64) as one np.array call, ~5x faster than the array code's.
+
 def rot_x(a):
+    """(..., 3, 3) rotation by a [rad] about x."""
+    if _scalar(a):
+        c, s = math.cos(a), math.sin(a)
+        return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
     a = np.asarray(a, dtype=float)
     c, s = np.cos(a), np.sin(a)
     R = np.zeros(a.shape + (3, 3))
@@ -98,6 +121,10 @@ def rot_x(a):
 
 
 def rot_y(a):
+    """(..., 3, 3) rotation by a [rad] about y."""
+    if _scalar(a):
+        c, s = math.cos(a), math.sin(a)
+        return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
     a = np.asarray(a, dtype=float)
     c, s = np.cos(a), np.sin(a)
     R = np.zeros(a.shape + (3, 3))
@@ -107,6 +134,10 @@ def rot_y(a):
 
 
 def rot_z(a):
+    """(..., 3, 3) rotation by a [rad] about z."""
+    if _scalar(a):
+        c, s = math.cos(a), math.sin(a)
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     a = np.asarray(a, dtype=float)
     c, s = np.cos(a), np.sin(a)
     R = np.zeros(a.shape + (3, 3))
@@ -152,8 +183,14 @@ def joint_angles_from_orientations(quat_WS: np.ndarray) -> np.ndarray:
 
 def rpy_from_matrix(R: np.ndarray) -> np.ndarray:
     """(..., 3, 3) -> (..., 3) roll, pitch, yaw [rad], R = Rz(yaw) Ry(pitch) Rx(roll)
-    (Drake's RollPitchYaw convention)."""
+    (Drake's RollPitchYaw convention). One matrix: the same numpy arcsin /
+    arctan2 on its entries (numpy's, not math's: they differ in the last bit
+    on CPUs where numpy vectorises them), in fewer calls."""
     R = np.asarray(R, dtype=float)
+    if R.shape == (3, 3):
+        roll, yaw = np.arctan2((R[2, 1], R[1, 0]), (R[2, 2], R[0, 0])).tolist()
+        pitch = float(np.arcsin(min(max(-float(R[2, 0]), -1.0), 1.0)))
+        return np.array([roll, pitch, yaw])
     pitch = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
     roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
     yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
