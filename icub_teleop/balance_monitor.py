@@ -20,6 +20,7 @@ At a fixed period it reads the plant state and contact results and latches:
   start height, or a foot tilted past fall_foot_tilt_deg.
 """
 
+import math
 from typing import Optional
 
 import numpy as np
@@ -71,6 +72,7 @@ class BalanceMonitor(LeafSystem):
         self._soles = [plant.GetFrameByName(n, inst) for n in icub.sole_frame_names]
         self._base = plant.GetBodyByName(icub.base_body_name, inst)
         self._foot_bodies = [s.body().index() for s in self._soles]
+        self._foot_of = {int(b): k for k, b in enumerate(self._foot_bodies)}  # body -> foot
         self._alpha = 1.0 - np.exp(-2 * np.pi * config.lipm_zmp_filter_hz * config.period_s)
         # the last feet polygon and its rounded corners (a pure cache by content)
         self._feet_key: bytes = b""
@@ -172,17 +174,22 @@ class BalanceMonitor(LeafSystem):
         x[SLICES["a_WCoM_filtered"]] = a
         x[SLICES["p_WZmp_lipm"]] = p_WCoM[:2] - (max(p_WCoM[2], 1e-3) / GRAVITY) * a
 
-        tilts, slips, corners_in_contact, mask = [], [], [], np.zeros(8)
+        corners_in_contact, mask = [], np.zeros(8)
         X_WS = [s.CalcPoseInWorld(ctx) for s in self._soles]
+        # tilt: the angle of the sole normal from world z; slip: |xy - start|
+        # (sqrt of the dot product: np.linalg.norm of a vector, bit for bit)
+        tilts = np.arccos([min(max(X.rotation().matrix()[2, 2], -1.0), 1.0)
+                           for X in X_WS]).tolist()
+        slips = []
         for k, X in enumerate(X_WS):
-            tilts.append(np.arccos(np.clip(X.rotation().matrix()[2, 2], -1.0, 1.0)))
-            slips.append(np.linalg.norm(X.translation()[:2] - start[2 * k:2 * k + 2]))
+            d_xy = X.translation()[:2] - start[2 * k:2 * k + 2]
+            slips.append(math.sqrt(d_xy.dot(d_xy)))
         x[SLICES["foot_tilt"]] = tilts
         x[SLICES["foot_slip"]] = slips
 
         # contact forces on the feet
-        f_total, m_xy = 0.0, np.zeros(2)
         p_WC_all = [X.multiply(self._icub.p_SC.T).T for X in X_WS]  # (4,3) per foot
+        corners_xy = [p_WC[:, :2].tolist() for p_WC in p_WC_all]
         if not self._contacts_in.HasValue(context):
             # kinematic mode (no contact model): the corners on the ground are
             # in contact; the CoP is the LIPM ZMP (the only estimate there is).
@@ -190,36 +197,16 @@ class BalanceMonitor(LeafSystem):
                 for c in range(4):
                     if p_WC_all[foot][c, 2] < cfg.kinematic_contact_height_m:
                         mask[4 * foot + c] = 1
-                        corners_in_contact.append(p_WC_all[foot][c, :2])
+                        corners_in_contact.append(corners_xy[foot][c])
             f_total = plant.CalcTotalMass(ctx) * GRAVITY
-            m_xy = f_total * x[SLICES["p_WZmp_lipm"]]
-        results = (self._contacts_in.Eval(context) if self._contacts_in.HasValue(context)
-                   else ContactResults())
-        for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            a_idx, b_idx = info.bodyA_index(), info.bodyB_index()
-            if b_idx in self._foot_bodies:
-                foot, f = self._foot_bodies.index(b_idx), info.contact_force()
-            elif a_idx in self._foot_bodies:
-                foot, f = self._foot_bodies.index(a_idx), -info.contact_force()
-            else:
-                continue
-            fz = f[2]
-            if fz <= 0:
-                continue
-            p = info.contact_point()
-            f_total += fz
-            m_xy += fz * p[:2]
-            if fz > cfg.contact_force_threshold_n:
-                # the corner nearest to this contact point
-                d = np.linalg.norm(p_WC_all[foot][:, :2] - p[:2], axis=1)
-                c = int(np.argmin(d))
-                if mask[4 * foot + c] == 0:
-                    mask[4 * foot + c] = 1
-                    corners_in_contact.append(p_WC_all[foot][c, :2])
+            m_xy = (f_total * x[SLICES["p_WZmp_lipm"]]).tolist()
+        else:
+            f_total, m_xy = self._feet_contacts(self._contacts_in.Eval(context), corners_xy,
+                                                mask, corners_in_contact)
         x[SLICES["normal_force"]] = f_total
         x[SLICES["num_contacts"]] = len(corners_in_contact)
-        x[SLICES["p_WCoP"]] = m_xy / f_total if f_total > 1e-6 else p_WCoM[:2]
+        x[SLICES["p_WCoP"]] = ([m / f_total for m in m_xy] if f_total > 1e-6
+                               else p_WCoM[:2])
         poly: Optional[polygon.SupportPolygon] = None
         if len(corners_in_contact) >= 3:
             try:
@@ -261,3 +248,52 @@ class BalanceMonitor(LeafSystem):
         if h < start[4] - cfg.fall_base_drop_m or max(tilts) > np.radians(cfg.fall_foot_tilt_deg):
             fell = True
         x[SLICES["fell"]] = 1.0 if fell else 0.0
+
+    def _feet_contacts(self, results: ContactResults, corners_xy: list, mask: np.ndarray,
+                       corners_in_contact: list) -> tuple[float, list]:
+        """The feet's point contacts in `results` (ones pushing the foot up):
+        their total normal force f_total [N] and its moment arm sum
+        m_xy = sum fz p_xy [N m] (the CoP is m_xy / f_total). A contact above
+        the force threshold loads its foot's nearest sole corner (corners_xy:
+        per foot the 4 corners' world xy [m]): marked in mask (8, l then r),
+        its xy appended to corners_in_contact once. Python floats: the same
+        arithmetic as the arrays, contact by contact."""
+        threshold = self._cfg.contact_force_threshold_n
+        f_total, m_x, m_y = 0.0, 0.0, 0.0
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            foot = self._foot_of.get(int(info.bodyB_index()))
+            if foot is not None:
+                fz = info.contact_force()[2]
+            else:  # the foot is body A: the force on it is minus the one on B
+                foot = self._foot_of.get(int(info.bodyA_index()))
+                if foot is None:
+                    continue
+                fz = -info.contact_force()[2]
+            if fz <= 0:
+                continue
+            p_x, p_y, _ = info.contact_point().tolist()
+            fz = float(fz)
+            f_total += fz
+            m_x += fz * p_x
+            m_y += fz * p_y
+            if fz > threshold:
+                c = _nearest(corners_xy[foot], p_x, p_y)
+                if mask[4 * foot + c] == 0:
+                    mask[4 * foot + c] = 1
+                    corners_in_contact.append(corners_xy[foot][c])
+        return f_total, [m_x, m_y]
+
+
+def _nearest(points_xy: list, x: float, y: float) -> int:
+    """Index of the point [m] nearest to (x, y) [m], as np.argmin of the
+    distances picks it: the first minimum (a NaN distance first of all)."""
+    best, d_best = 0, math.inf
+    for i, (px, py) in enumerate(points_xy):
+        dx, dy = px - x, py - y
+        d = math.sqrt(dx * dx + dy * dy)
+        if d != d:
+            return i
+        if d < d_best:
+            best, d_best = i, d
+    return best
