@@ -303,10 +303,23 @@ def dcm_coefficients(period_s: float, k: float) -> tuple[float, float]:
 # --------------------------------------------------------------------------
 # Exact 2-variable QP pieces (the polish and the oracle).
 
+def _solve2(Q: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.linalg.solve(Q, b) for a (2, 2) Q. A diagonal Q (the corrector's:
+    R and W are diagonal) by b / diag(Q), which is what LAPACK's LU computes
+    for it (no pivoting, no off-diagonal terms; checked bit for bit), without
+    the call overhead; a zero on the diagonal raises LinAlgError as it does."""
+    if Q[0, 1] == 0.0 and Q[1, 0] == 0.0:
+        d = Q.diagonal()
+        if d[0] == 0.0 or d[1] == 0.0:
+            raise np.linalg.LinAlgError("Singular matrix")
+        return b / d
+    return np.linalg.solve(Q, b)
+
+
 def _kkt_single(Q: np.ndarray, q: np.ndarray, g: np.ndarray, h: float) -> tuple[np.ndarray, float]:
     """Minimiser of ½xᵀQx + qᵀx on g·x = h and its multiplier (≥ 0 if g·x ≤ h binds)."""
-    Qi_g = np.linalg.solve(Q, g)
-    x_unc = np.linalg.solve(Q, -q)
+    Qi_g = _solve2(Q, g)
+    x_unc = _solve2(Q, -q)
     mu = (g @ x_unc - h) / (g @ Qi_g)
     return x_unc - mu * Qi_g, float(mu)
 
@@ -367,13 +380,13 @@ def _polish(Q: np.ndarray, q: np.ndarray, G: np.ndarray, h: np.ndarray, x0: np.n
             act_tol: float, feas_tol: float, mu_tol: float
             ) -> tuple[np.ndarray, tuple[int, ...]] | None:
     """Exact KKT point for the active set suggested by x0 (None if not found)."""
-    scale = 1.0 + float(np.max(np.abs(h)))
+    scale = 1.0 + float(np.abs(h).max())
     ftol = feas_tol * scale
 
     def feasible(x: np.ndarray) -> bool:
-        return bool(np.all(G @ x <= h + ftol))
+        return bool((G @ x <= h + ftol).all())
 
-    x_unc = np.linalg.solve(Q, -q)
+    x_unc = _solve2(Q, -q)
     if feasible(x_unc):
         return x_unc, ()
     slack = h - G @ x0
@@ -385,7 +398,7 @@ def _polish(Q: np.ndarray, q: np.ndarray, G: np.ndarray, h: np.ndarray, x0: np.n
             return x, (i,)
     for i, j in itertools.combinations(cand, 2):
         r = _kkt_pair(Q, q, G[[i, j]], h[[i, j]])
-        if r is not None and np.all(r[1] >= -mu_tol) and feasible(r[0]):
+        if r is not None and (r[1] >= -mu_tol).all() and feasible(r[0]):
             return r[0], (i, j)
     return None
 
@@ -456,6 +469,22 @@ class ZmpQp:
             raise ValueError(f"support polygon has {max(K, Kc)} edges, more than the "
                              f"{self.max_edges} reserved (max_polygon_edges)")
         M = self.max_edges
+        self.num_solves += 1
+        # the rows in use (polygon, then capture), as G[rows] / h[rows] below
+        Gr = np.concatenate((A_zmp, A_cap), dtype=float) if Kc else np.array(A_zmp, dtype=float)
+        hr = np.concatenate((b_zmp, b_cap), dtype=float) if Kc else np.array(b_zmp, dtype=float)
+        if self.skip_unconstrained:
+            # Most ticks (a balanced motion passing through) no row binds: the
+            # unconstrained minimiser is feasible, and the exact polish below
+            # would return exactly it whatever the solver's point. Same test.
+            with np.errstate(all="ignore"):
+                try:
+                    x_unc = _solve2(Q, -q)
+                except np.linalg.LinAlgError:
+                    x_unc = None
+                if (x_unc is not None and np.isfinite(x_unc).all() and (
+                        Gr @ x_unc <= hr + 1e-12 * (1.0 + float(np.abs(hr).max()))).all()):
+                    return ZmpQpSolution(True, x_unc, False, False, "unconstrained", True)
         G, h = self._G, self._h
         G[:] = 0.0
         h[:] = 1.0
@@ -464,21 +493,6 @@ class ZmpQp:
         if Kc:
             G[M:M + Kc] = A_cap
             h[M:M + Kc] = b_cap
-        self.num_solves += 1
-        rows = np.r_[np.arange(K), M + np.arange(Kc)]
-        Gr, hr = G[rows], h[rows]
-        if self.skip_unconstrained:
-            # Most ticks (a balanced motion passing through) no row binds: the
-            # unconstrained minimiser is feasible, and the exact polish below
-            # would return exactly it whatever the solver's point. Same test.
-            with np.errstate(all="ignore"):
-                try:
-                    x_unc = np.linalg.solve(Q, -q)
-                except np.linalg.LinAlgError:
-                    x_unc = None
-                if (x_unc is not None and np.all(np.isfinite(x_unc)) and np.all(
-                        Gr @ x_unc <= hr + 1e-12 * (1.0 + float(np.max(np.abs(hr)))))):
-                    return ZmpQpSolution(True, x_unc, False, False, "unconstrained", True)
         self.cost.evaluator().UpdateCoefficients(Q, q, 0.0, True)
         self.constraint.evaluator().UpdateCoefficients(G, self._lb, h)
         result = self.solver.Solve(self.prog, None, self.options)
@@ -534,11 +548,13 @@ class CorrectorState:
     SIZE = 17
 
     def to_vector(self) -> np.ndarray:
-        return np.r_[self.p_WCoM, self.v_WCoM, self.p_WCoM_desired_prev, self.p_WZmp,
-                     float(self.initialized), float(self.constraint_active),
-                     float(self.solve_ok), float(self.fallback_count), self.solve_time_ms,
-                     float(self.zmp_constraint_active), float(self.capture_constraint_active),
-                     float(self.tick_count), float(self.capture_reset_count)]
+        """(SIZE,) the state as the LeafSystem's discrete state (from_vector's layout)."""
+        return np.concatenate((
+            self.p_WCoM, self.v_WCoM, self.p_WCoM_desired_prev, self.p_WZmp,
+            (float(self.initialized), float(self.constraint_active), float(self.solve_ok),
+             float(self.fallback_count), float(self.solve_time_ms),
+             float(self.zmp_constraint_active), float(self.capture_constraint_active),
+             float(self.tick_count), float(self.capture_reset_count))))
 
     @classmethod
     def from_vector(cls, x: np.ndarray) -> "CorrectorState":
@@ -569,6 +585,10 @@ class ZmpCorrection:
         self._source = config.reference_source_enum
         self._target = config.regularisation_target_enum
         self._shrunk: dict[tuple[bytes, float], SupportPolygon] = {}
+        # the last (polygon, margin, result) of shrunk_polygon / capture_polygon:
+        # the same polygon object tick after tick skips the content key
+        self._last_shrunk: tuple | None = None
+        self._last_capture: tuple | None = None
         self.last_error: str = ""
 
     # -- helpers ----------------------------------------------------------
@@ -585,6 +605,9 @@ class ZmpCorrection:
                        single_support: bool = False) -> SupportPolygon:
         """polygon shrunk by the (double or single support) margins, cached by content."""
         margin = self.margin_xy(single_support)
+        last = self._last_shrunk
+        if last is not None and last[0] is polygon and last[1] == margin:
+            return last[2]
         key = (polygon.vertices.tobytes(), margin)
         s = self._shrunk.get(key)
         if s is None:
@@ -592,12 +615,17 @@ class ZmpCorrection:
             if len(self._shrunk) > 16:
                 self._shrunk.clear()
             self._shrunk[key] = s
+        self._last_shrunk = (polygon, margin, s)
         return s
 
     def capture_polygon(self, zmp_polygon: SupportPolygon) -> SupportPolygon:
         """The ZMP polygon shrunk by capture_margin_m; by a half, a quarter...
         of it (down to 0.5 mm) when that leaves no area (a narrow single
         support), the ZMP polygon itself as a last resort."""
+        last = self._last_capture
+        if (last is not None and last[0] is zmp_polygon
+                and last[1] == self.config.capture_margin_m):
+            return last[2]
         key = (zmp_polygon.vertices.tobytes(), -self.config.capture_margin_m)
         s = self._shrunk.get(key)
         if s is None:
@@ -614,6 +642,7 @@ class ZmpCorrection:
                              "using %.4g m", self.config.capture_margin_m,
                              m if s is not zmp_polygon else 0.0)
             self._shrunk[key] = s
+        self._last_capture = (zmp_polygon, self.config.capture_margin_m, s)
         return s
 
     def initial_state(self, p_WCoM_desired: np.ndarray) -> CorrectorState:
@@ -648,13 +677,13 @@ class ZmpCorrection:
             raise ValueError(f"com_state_measured must have 6 entries, got {m.shape[0]}")
         s = state
         if not s.initialized:
-            if np.all(np.isfinite(d)):
+            if np.isfinite(d).all():
                 s = self.initial_state(d)
-            elif np.all(np.isfinite(m[:2])):
+            elif np.isfinite(m[:2]).all():
                 s = self.initial_state(m[:2])
             else:
                 return self._hold(s, "no finite desired or measured CoM yet")
-        if not np.all(np.isfinite(d)):
+        if not np.isfinite(d).all():
             return self._hold(s, f"non-finite desired CoM {d}")
         h = float(m[2])
         h_ok = math.isfinite(h) and h >= cfg.min_com_height_m
@@ -673,7 +702,7 @@ class ZmpCorrection:
             return self._hold(s, f"invalid measured CoM height {h} m "
                                  f"(min {cfg.min_com_height_m} m)")
         if self._source is ReferenceSource.MEASURED:
-            if not np.all(np.isfinite(m[[0, 1, 3, 4]])):
+            if not np.isfinite(m[[0, 1, 3, 4]]).all():
                 return self._hold(s, f"non-finite measured CoM state {m}")
             c, v = m[0:2].copy(), m[3:5].copy()
         else:
@@ -726,7 +755,7 @@ class ZmpCorrection:
             return held
         p = sol.p_WZmp
         c_next, v_next = lipm_step(c, v, p, k, T)
-        if not (np.all(np.isfinite(c_next)) and np.all(np.isfinite(v_next))):
+        if not (np.isfinite(c_next).all() and np.isfinite(v_next).all()):
             return self._hold(s, "non-finite corrected CoM")
         self.last_error = ""
         return CorrectorState(p_WCoM=c_next, v_WCoM=v_next, p_WCoM_desired_prev=d.copy(),
