@@ -386,6 +386,52 @@ class PlannerState:
         return self
 
 
+_STATE_FIELDS = frozenset(f.name for f in dataclasses.fields(PlannerState))
+
+
+def _replace(s: PlannerState, **changes) -> PlannerState:
+    """dataclasses.replace(s, **changes) for the planner's state, which has
+    no __post_init__ and only init fields: the same new object, made by
+    copying its field values instead of calling the generated __init__ with
+    every one of them (a few times per tick)."""
+    unknown = changes.keys() - _STATE_FIELDS
+    if unknown:
+        raise TypeError(f"PlannerState has no field(s) {sorted(unknown)}")
+    new = object.__new__(type(s))
+    new.__dict__.update(s.__dict__)
+    new.__dict__.update(changes)
+    return new
+
+
+class _SolePolygons:
+    """One tick's polygons of the measured soles (X_soles), each hull made
+    once, on demand, for the planner's several uses of it."""
+
+    def __init__(self, planner: "SupportPhasePlanner", X_soles: tuple) -> None:
+        self._planner, self._X = planner, X_soles
+        self._double: Optional[SupportPolygon] = None
+        self._have_double = False
+        self._soles: dict = {}
+
+    def double(self) -> Optional[SupportPolygon]:
+        """Hull of both soles (double_polygon); None if degenerate."""
+        if not self._have_double:
+            try:
+                self._double = self._planner.double_polygon(self._X)
+            except DegeneratePolygonError:
+                self._double = None
+            self._have_double = True
+        return self._double
+
+    def sole(self, side: int) -> SupportPolygon:
+        """The polygon of sole `side` (1 left, 2 right; sole_polygon: raises
+        DegeneratePolygonError)."""
+        P = self._soles.get(side)
+        if P is None:
+            P = self._soles[side] = self._planner.sole_polygon(self._X[side - 1])
+        return P
+
+
 @dataclass
 class PlannerInputs:
     """One tick's inputs. X_soles: measured (R (3, 3), p (3,)) of the soles."""
@@ -454,19 +500,20 @@ class SupportPhasePlanner:
         t = u.t
         if not s.initialized:
             p0 = np.asarray(u.p_WCoM_desired, float)[:2]
-            s = dataclasses.replace(
+            s = _replace(
                 s, initialized=True, p_out=p0.copy(), p_from=p0.copy(), since=t,
                 candidate_since=t, R_anchor=tuple(np.array(X[0]) for X in u.X_soles),
                 p_anchor=tuple(np.array(X[1]) for X in u.X_soles),
                 z_anchor=np.array([X[1][2] for X in u.X_soles]))
         s = self._filter_request(s, u)
-        s = self._transitions(s, u)
-        p_out = self._com_reference(s, u)
+        soles = _SolePolygons(self, u.X_soles)
+        s = self._transitions(s, u, soles)
+        p_out = self._com_reference(s, u, soles)
         s = self._feet(s, u)
-        plan = self.zmp_polygon(s, u)
+        plan = self.zmp_polygon(s, u, soles)
         margin = (float(polygon.signed_distance(plan, np.asarray(u.com_measured[:2])))
                   if plan is not None else math.nan)
-        return dataclasses.replace(
+        return _replace(
             s, p_out=p_out, com_margin=margin, zmp_polygon=plan,
             single_support_s=s.single_support_s + (cfg.period_s if s.phase == Phase.SWING
                                                    else 0.0))
@@ -485,26 +532,25 @@ class SupportPhasePlanner:
         if not self.can_lift:  # refused: counted as filtered when it goes away
             req = DOUBLE_SUPPORT
         t_request = since if (req != DOUBLE_SUPPORT and s.request != req) else s.t_request
-        return dataclasses.replace(s, candidate=cand, candidate_since=since, request=req,
+        return _replace(s, candidate=cand, candidate_since=since, request=req,
                                    filtered=filtered, t_request=t_request)
 
-    def _transitions(self, s: PlannerState, u: PlannerInputs) -> PlannerState:
+    def _transitions(self, s: PlannerState, u: PlannerInputs,
+                     soles: Optional[_SolePolygons] = None) -> PlannerState:
         cfg = self.config
+        soles = soles or _SolePolygons(self, u.X_soles)
         t, req, phase, stance = u.t, s.request, s.phase, s.stance
         h = max(float(u.com_measured[2]), 0.1)
         c_meas = np.asarray(u.com_measured[:2], float)
         v_meas = np.asarray(u.com_measured[3:5], float)
         xi_ref = np.asarray(u.p_ref, float) + np.asarray(u.v_ref, float) * math.sqrt(h / GRAVITY)
-        try:
-            P_double = self.double_polygon(u.X_soles)
-        except DegeneratePolygonError:
-            P_double = None
+        P_double = soles.double()
         P_double_zmp = shrink_or_none(P_double, self.double_margin)
         P_double_cap = shrink_or_none(P_double, self._grow(self.double_margin,
                                                            self.capture_margin + 1e-3))
         P_single_zmp = P_single_cap = None
         if stance in (LEFT_SUPPORT, RIGHT_SUPPORT):
-            P_st = self.sole_polygon(u.X_soles[stance - 1])
+            P_st = soles.sole(stance)
             P_single_zmp = shrink_or_none(P_st, self.single_margin)
             P_single_cap = shrink_or_none(P_st, self._grow(self.single_margin,
                                                            self.capture_margin))
@@ -588,7 +634,7 @@ class SupportPhasePlanner:
                       and inside(P_double_cap, xi_ref) and inside(P_double_zmp, c_meas))
                 if settled(ok):
                     enter(Phase.DOUBLE, DOUBLE_SUPPORT, np.asarray(u.p_WCoM_desired, float))
-        return dataclasses.replace(s, **new)
+        return _replace(s, **new)
 
     def stance_target(self, u: PlannerInputs, side: int) -> np.ndarray:
         return stance_com_target(u.X_soles[side - 1], self.p_SC, u.p_WCoM_desired,
@@ -600,15 +646,14 @@ class SupportPhasePlanner:
         d = np.asarray(u.p_WCoM_desired, float)[:2]
         return polygon.project(P_double_cap, d) if P_double_cap is not None else d.copy()
 
-    def _com_reference(self, s: PlannerState, u: PlannerInputs) -> np.ndarray:
+    def _com_reference(self, s: PlannerState, u: PlannerInputs,
+                       soles: Optional[_SolePolygons] = None) -> np.ndarray:
         if s.phase == Phase.DOUBLE:
             target = np.asarray(u.p_WCoM_desired, float)[:2]
         elif s.phase == Phase.RETURN:
-            try:
-                P = self.double_polygon(u.X_soles)
-                cap = shrink_or_none(P, self._grow(self.double_margin, self.capture_margin + 1e-3))
-            except DegeneratePolygonError:
-                cap = None
+            soles = soles or _SolePolygons(self, u.X_soles)
+            cap = shrink_or_none(soles.double(),
+                                 self._grow(self.double_margin, self.capture_margin + 1e-3))
             target = self.return_target(u, cap)
         else:
             target = self.stance_target(u, s.stance)
@@ -685,24 +730,25 @@ class SupportPhasePlanner:
                 shift_rate[k] = -shift[k] / cfg.release_s
                 shift[k] = shift[k] + shift_rate[k] * dt
         swing_height = float(u.X_soles[sw][1][2] - s.z_anchor[sw]) if sw >= 0 else 0.0
-        return dataclasses.replace(
+        return _replace(
             s, off=off, off_v=off_v, off_a=off_a, tilt=tilt, tilt_rate=tilt_rate, sag=sag,
             shift=shift, shift_rate=shift_rate,
             dz_target=dz_target, leg_lift=float(u.swing_target[2]), force_target=f_target,
             swing_force=float(u.foot_force[sw]) if sw >= 0 else math.nan,
             swing_height=swing_height, swing_tilt=swing_tilt)
 
-    def zmp_polygon(self, s: PlannerState, u: PlannerInputs) -> Optional[SupportPolygon]:
+    def zmp_polygon(self, s: PlannerState, u: PlannerInputs,
+                    soles: Optional[_SolePolygons] = None) -> Optional[SupportPolygon]:
         """The ZMP polygon of the corrector this tick: the planned feet shrunk
         by the margins of the phase (None if degenerate)."""
+        soles = soles or _SolePolygons(self, u.X_soles)
         try:
             if s.phase == Phase.DOUBLE:
-                plan = shrink_or_none(self.double_polygon(u.X_soles), self.double_margin)
+                plan = shrink_or_none(soles.double(), self.double_margin)
             elif s.phase in (Phase.SHIFT, Phase.RETURN):
-                plan = shrink_or_none(self.double_polygon(u.X_soles), self.single_margin)
+                plan = shrink_or_none(soles.double(), self.single_margin)
             else:
-                plan = shrink_or_none(self.sole_polygon(u.X_soles[s.stance - 1]),
-                                      self.single_margin)
+                plan = shrink_or_none(soles.sole(s.stance), self.single_margin)
         except DegeneratePolygonError:
             plan = None
         return plan
@@ -740,11 +786,18 @@ class SupportPhasePlanner:
             self.margin_mode(s), self.support_stack(s), s.off[sw, 2] if sw >= 0 else 0.0,
             s.dz_target, s.leg_lift, self.blend(s, t), waiting, s.last_delay, s.lifts,
             s.landings, s.aborted, s.filtered, s.single_support_s, s.com_margin,
-            math.degrees(s.swing_tilt), math.degrees(float(np.max(np.linalg.norm(s.tilt, axis=1)))),
+            math.degrees(s.swing_tilt), math.degrees(_max_row_norm(s.tilt)),
             s.force_target, s.swing_force, s.swing_height, s.sag], dtype=float)
 
 
 MAX_LOG_VERTICES = 8
+
+
+def _max_row_norm(M: np.ndarray) -> float:
+    """np.max(np.linalg.norm(M, axis=1)) of an (n, 2) array on Python floats
+    (the same sqrt(a*a + b*b) per row; a NaN row gives NaN)."""
+    norms = [math.sqrt(a * a + b * b) for a, b in M.tolist()]
+    return math.nan if any(n != n for n in norms) else max(norms)
 
 
 def _vertices(s: PlannerState, t: float) -> np.ndarray:
@@ -797,6 +850,7 @@ class SupportPhaseManager(LeafSystem):
         self._soles = [plant.GetFrameByName(n, icub.model_instance)
                        for n in icub.sole_frame_names]
         self._foot_bodies = [f.body().index() for f in self._soles]
+        self._foot_of = {int(b): k for k, b in enumerate(self._foot_bodies)}  # body -> sole
         self._q_index = np.asarray(icub.q_index)
         self._q_start = np.asarray(q_start, float)
         self._nq = plant.num_positions()
@@ -820,13 +874,14 @@ class SupportPhaseManager(LeafSystem):
         self._q_sw: Optional[np.ndarray] = None  # the last projection's swing-leg joints
         self._s = self.DeclareAbstractState(AbstractValue.Make(PlannerState()))
         ticket = {self.abstract_state_ticket(self._s)}
+        offsets = self._feet_offset_of
         outputs = (
             ("p_WCoM_desired", 2, lambda s, t: s.p_out),
             ("support_mode", 1, lambda s, t: [P.support_mode(s)]),
             ("margin_mode", 1, lambda s, t: [P.margin_mode(s)]),
             ("support_stack", 1, lambda s, t: [P.support_stack(s)]),
-            ("feet_offset", NUM_OFFSETS, lambda s, t: P.feet_offset(s)[0]),
-            ("feet_offset_rate", NUM_OFFSETS, lambda s, t: P.feet_offset(s)[1]),
+            ("feet_offset", NUM_OFFSETS, lambda s, t: offsets(s)[0]),
+            ("feet_offset_rate", NUM_OFFSETS, lambda s, t: offsets(s)[1]),
         )
         for name, n, f in outputs:
             self.DeclareVectorOutputPort(name, n, self._reader(f), prerequisites_of_calc=ticket)
@@ -841,6 +896,14 @@ class SupportPhaseManager(LeafSystem):
 
     def state(self, context: Context) -> PlannerState:
         return context.get_abstract_state(self._s).get_value()
+
+    def _feet_offset_of(self, s: PlannerState) -> tuple[np.ndarray, np.ndarray]:
+        """P.feet_offset(s), made once per state for its two outputs (the
+        state is immutable: the last one is remembered by identity)."""
+        last = getattr(self, "_last_offsets", None)
+        if last is None or last[0] is not s:
+            last = self._last_offsets = (s, self.planner.feet_offset(s))
+        return last[1]
 
     def _reader(self, f):
         def calc(context: Context, out: BasicVector) -> None:
@@ -922,15 +985,19 @@ class SupportPhaseManager(LeafSystem):
         if not self._contacts.HasValue(context):
             return np.full(2, np.nan)
         results = self._contacts.Eval(context)
-        f = np.zeros(2)
+        f = [0.0, 0.0]
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
-            for k, b in enumerate(self._foot_bodies):
-                if info.bodyB_index() == b:
-                    f[k] += max(info.contact_force()[2], 0.0)
-                elif info.bodyA_index() == b:
-                    f[k] += max(-info.contact_force()[2], 0.0)
-        return f
+            k_B = self._foot_of.get(int(info.bodyB_index()))
+            k_A = self._foot_of.get(int(info.bodyA_index()))
+            if k_B is None and k_A is None:
+                continue
+            fz = info.contact_force()[2]  # on body B
+            if k_B is not None:
+                f[k_B] += max(fz, 0.0)
+            if k_A is not None and k_A != k_B:
+                f[k_A] += max(-fz, 0.0)
+        return np.array(f)
 
     # -- update
     def _update(self, context: Context, state: State) -> None:
