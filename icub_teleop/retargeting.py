@@ -393,11 +393,38 @@ def load_retargeting_config(path: PathLike) -> RetargetingConfig:
 
 
 # ---------------------------------------------------------------------------
-# Small geometry helpers
+# Small helpers
 # ---------------------------------------------------------------------------
+_FIELD_NAMES: dict[type, frozenset] = {}
+
+
+def _replace(obj, **changes):
+    """dataclasses.replace(obj, **changes) for the frozen state classes here
+    (RetargetingState, SmootherState: no __post_init__, no InitVar, no
+    cached properties): a copy of obj's attributes with the changes, without
+    replace's field-by-field __init__ call (~4x faster; the mapper replaces
+    its states a few times per tick). Unknown names raise TypeError."""
+    cls = type(obj)
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        names = _FIELD_NAMES[cls] = frozenset(f.name for f in dataclasses.fields(cls))
+    if not names.issuperset(changes):
+        raise TypeError(f"{cls.__name__} has no field(s) {sorted(set(changes) - names)}")
+    new = object.__new__(cls)
+    new.__dict__.update(obj.__dict__)
+    new.__dict__.update(changes)
+    return new
+
+
 def wrap_angle(a):
     """Angles [rad] wrapped into (-pi, pi]."""
     return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
+
+
+def _row_norms(x: np.ndarray) -> np.ndarray:
+    """np.linalg.norm(x, axis=1) of a real (N, k) array, by its own formula
+    (sqrt of the row sums of x * x: the same bits) without its overhead."""
+    return np.sqrt(np.add.reduce(x * x, axis=1))
 
 
 def _wrap_angle_float(a: float) -> float:
@@ -708,7 +735,7 @@ def sample_problem(frame, max_position_m: float = 1000.0,
         if abs(np.linalg.norm(q[_PELVIS]) - 1.0) > _QUAT_NORM_TOL:
             return "quaternion_norm", "pelvis quaternion is not unit"
     else:
-        err = np.abs(np.linalg.norm(q, axis=1) - 1.0)
+        err = np.abs(_row_norms(q) - 1.0)
         if err.max() > checks.max_quaternion_norm_error:
             k = int(np.argmax(err))
             return "quaternion_norm", (f"{MVN_SEGMENT_NAMES[k]} quaternion norm"
@@ -716,7 +743,7 @@ def sample_problem(frame, max_position_m: float = 1000.0,
     if np.abs(p).max() > max_position_m or np.abs(c).max() > max_position_m:
         return "position_range", f"position farther than {max_position_m} m"
     if checks is not None:
-        d = np.linalg.norm(np.vstack([p, c]) - p[_PELVIS], axis=1)
+        d = _row_norms(np.concatenate((p, c[None])) - p[_PELVIS])  # the segments, then the CoM
         if d.max() > checks.max_segment_distance_m:
             k = int(np.argmax(d))
             name = MVN_SEGMENT_NAMES[k] if k < MVN_NUM_SEGMENTS else "CoM"
@@ -761,7 +788,7 @@ def step_problem(ja: np.ndarray, p_WS: np.ndarray, ja_prev: np.ndarray,
         return "joint_jump", (f"{MVN_JOINT_NAMES[j]}.{'xyz'[a]} moved"
                               f" {math.degrees(dq[j, a]):.1f} deg in {dt * 1e3:.1f} ms"
                               f" (at most {math.degrees(lim):.1f})")
-    dp = np.linalg.norm(np.asarray(p_WS, dtype=float) - p_prev, axis=1)
+    dp = _row_norms(np.asarray(p_WS, dtype=float) - p_prev)
     lim = checks.max_position_step_m * n
     if dp.max() > lim:
         k = int(np.argmax(dp))
@@ -809,7 +836,7 @@ def update_contact(state: ContactState, cfg: ContactConfig, t: float,
     flags (FOOT_CONTACT_NAMES order) or None."""
     speed = state.speed
     if state.p_last is not None and t > state.t_last:
-        speed = np.linalg.norm(p_feet - state.p_last, axis=1) / (t - state.t_last)
+        speed = _row_norms(p_feet - state.p_last) / (t - state.t_last)
     if source_contacts is not None and cfg.use_source_contacts:
         f = np.asarray(source_contacts, dtype=bool)
         contact = (bool(f[0] or f[1]), bool(f[2] or f[3]))
@@ -985,12 +1012,12 @@ class Retargeter:
             reason, problem = step_problem(frame.joint_angles, frame.p_WS,
                                            reference.joint_angles, reference.p_WS, dt, checks)
             if reason and state.last_good is None:  # the candidate was the odd one
-                return self._reject(dataclasses.replace(state, candidate=frame, **seen),
+                return self._reject(_replace(state, candidate=frame, **seen),
                                     "start_unconfirmed", f"live start not confirmed: {problem}")
         start = state.start
         if not reason and start is None:
             if checks.confirm_start and state.candidate is None:
-                return dataclasses.replace(state, candidate=frame, **seen)
+                return _replace(state, candidate=frame, **seen)
             try:
                 start = HumanStart.from_frame(state.candidate or frame,
                                               source="first received frame")
@@ -1005,7 +1032,7 @@ class Retargeter:
             except (ValueError, ArithmeticError, np.linalg.LinAlgError) as e:
                 reason, problem = "mapping_failed", f"mapping failed: {e}"
         if reason:
-            return self._reject(dataclasses.replace(state, **seen), reason, problem)
+            return self._reject(_replace(state, **seen), reason, problem)
         interval = state.frame_interval_s
         if state.last_good is not None:
             dt = float(frame.t) - float(state.last_good.t)
@@ -1013,7 +1040,7 @@ class Retargeter:
             if di > 0 and 0.0 < dt <= self.config.rate_max_gap_s:  # per sample, no gaps
                 dt = dt / di
                 interval = dt if not math.isfinite(interval) else 0.95 * interval + 0.05 * dt
-        return dataclasses.replace(
+        return _replace(
             state, start=start, output=out, contact=contact,
             clamp_counts=state.clamp_counts + clamped, frames_mapped=state.frames_mapped + 1,
             last_good=frame, good_now=math.nan if now is None else float(now), candidate=None,
@@ -1023,7 +1050,7 @@ class Retargeter:
     def _reject(state: RetargetingState, reason: str, problem: str) -> RetargetingState:
         counts = state.rejections.copy()
         counts[REJECTION_INDEX[reason]] += 1
-        return dataclasses.replace(state, frames_rejected=state.frames_rejected + 1,
+        return _replace(state, frames_rejected=state.frames_rejected + 1,
                                    last_problem=f"{reason}: {problem}", rejections=counts,
                                    rejected_since_good=state.rejected_since_good + 1)
 
@@ -1280,7 +1307,7 @@ class ReferenceSmoother:
                 ref = (now, frame_t)
         ratio = st.clock_ratio + min(max(est - st.clock_ratio, -self.CLOCK_SLEW),
                                      self.CLOCK_SLEW)
-        return dataclasses.replace(st, clock_ratio=ratio, clock_estimate=est, clock_ref=ref,
+        return _replace(st, clock_ratio=ratio, clock_estimate=est, clock_ref=ref,
                                    clock_updates=n)
 
     def initial_state(self, out: RetargetingOutput) -> SmootherState:
@@ -1298,7 +1325,7 @@ class ReferenceSmoother:
         v0 = refs.q_desired_rate
         if self.v_limit is not None:
             v0 = np.clip(v0, -self.v_limit, self.v_limit)
-        return dataclasses.replace(st, q0=refs.q_desired, v0=v0,
+        return _replace(st, q0=refs.q_desired, v0=v0,
                                    com0=refs.p_WCoM_desired, base0=refs.base_ref,
                                    t_coast=now, **changes)
 
@@ -1333,22 +1360,22 @@ class ReferenceSmoother:
                 st = self._hold_from(st, st.refs, now, mode=HOLD, decay_s=self.decay_s)
                 mode = HOLD
             else:
-                return dataclasses.replace(st, refs=self._moving(st, target, t_target, now),
+                return _replace(st, refs=self._moving(st, target, t_target, now),
                                            mode=TRACK, weight=0.0, t_refs=now)
         if interrupted:
             if mode != HOLD:  # from the references sent last, moving on from then
                 st = self._hold_from(st, st.refs, min(st.t_refs, now), mode=HOLD,
                                      holds=st.holds + 1, decay_s=self.decay_s)
-            return dataclasses.replace(st, refs=self._held(st, now), weight=1.0, t_refs=now)
+            return _replace(st, refs=self._held(st, now), weight=1.0, t_refs=now)
         if mode == HOLD:  # good samples again: blend from the held trajectory
-            st = dataclasses.replace(st, mode=BLEND, t_blend=now, blends=st.blends + 1,
+            st = _replace(st, mode=BLEND, t_blend=now, blends=st.blends + 1,
                                      blend_s=self.blend_s, progress=0.0)
         elif resumed:  # after rejected samples: from the last references, extrapolated
             st = self._hold_from(st, st.refs, st.t_refs, mode=BLEND, t_blend=now,
                                  decay_s=math.inf, blends=st.blends + 1, progress=0.0)
             e = float(np.max(np.abs(self._moving(st, target, t_target, now).q_desired
                                     - self._held(st, now).q_desired)))
-            st = dataclasses.replace(st, blend_s=self.blend_s * math.sqrt(
+            st = _replace(st, blend_s=self.blend_s * math.sqrt(
                 min(1.0, e / self.step_rad)))
         if st.mode == BLEND and st.blend_s > 0.0:
             h = self._held(st, now)
@@ -1365,10 +1392,10 @@ class ReferenceSmoother:
                     q.clip(self.q_lower, self.q_upper), v,
                     w * h.p_WCoM_desired + (1.0 - w) * x.p_WCoM_desired,
                     w * h.base_ref + (1.0 - w) * x.base_ref)
-                return dataclasses.replace(st, refs=refs, weight=w, t_refs=now, progress=s)
+                return _replace(st, refs=refs, weight=w, t_refs=now, progress=s)
         if st.mode == BLEND:
-            st = dataclasses.replace(st, mode=TRACK)
-        return dataclasses.replace(st, refs=self._moving(st, target, t_target, now), weight=0.0,
+            st = _replace(st, mode=TRACK)
+        return _replace(st, refs=self._moving(st, target, t_target, now), weight=0.0,
                                    t_refs=now)
 
 
