@@ -165,14 +165,19 @@ class BalanceMonitor(LeafSystem):
         v_WCoM = plant.CalcCenterOfMassTranslationalVelocityInWorld(ctx)
         x[SLICES["p_WCoM"]] = p_WCoM
         x[SLICES["v_WCoM"]] = v_WCoM
+        # xy CoM acceleration [m/s^2]: the low-passed finite difference of
+        # v_WCoM; the LIPM ZMP p_CoM - (h / g) a (on Python floats, per axis
+        # the same operations as on the arrays)
         if first:
-            a = np.zeros(2)
+            a = [0.0, 0.0]
         else:
-            a_raw = (v_WCoM[:2] - prev[SLICES["v_WCoM"]][:2]) / cfg.period_s
-            a_prev = prev[SLICES["a_WCoM_filtered"]]
-            a = a_prev + self._alpha * (a_raw - a_prev)
+            a = [a_prev + self._alpha * ((v - v_prev) / cfg.period_s - a_prev)
+                 for v, v_prev, a_prev in zip(v_WCoM[:2].tolist(),
+                                              prev[SLICES["v_WCoM"]][:2].tolist(),
+                                              prev[SLICES["a_WCoM_filtered"]].tolist())]
         x[SLICES["a_WCoM_filtered"]] = a
-        x[SLICES["p_WZmp_lipm"]] = p_WCoM[:2] - (max(p_WCoM[2], 1e-3) / GRAVITY) * a
+        h_over_g = max(float(p_WCoM[2]), 1e-3) / GRAVITY
+        x[SLICES["p_WZmp_lipm"]] = [p - h_over_g * a_i for p, a_i in zip(p_WCoM[:2].tolist(), a)]
 
         corners_in_contact, mask = [], np.zeros(8)
         X_WS = [s.CalcPoseInWorld(ctx) for s in self._soles]

@@ -182,7 +182,10 @@ def _convex_hull(P: np.ndarray, tol: float) -> SupportPolygon:
         # assumptions); near-collinear vertices are removed afterwards.
         out: list[list[float]] = []
         for p in points:
-            while len(out) >= 2 and _cross(out[-2], out[-1], p) <= 0.0:
+            while len(out) >= 2:
+                (ox, oy), (ax, ay) = out[-2], out[-1]  # _cross(o, a, p) <= 0, inlined
+                if not (ax - ox) * (p[1] - oy) - (ay - oy) * (p[0] - ox) <= 0.0:
+                    break  # a left turn (or NaN, on an overflow): keep a
                 out.pop()
             out.append(p)
         return out

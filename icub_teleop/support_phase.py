@@ -532,14 +532,19 @@ class SupportPhasePlanner:
         if not self.can_lift:  # refused: counted as filtered when it goes away
             req = DOUBLE_SUPPORT
         t_request = since if (req != DOUBLE_SUPPORT and s.request != req) else s.t_request
+        if (cand == s.candidate and since is s.candidate_since and req == s.request
+                and filtered == s.filtered and t_request is s.t_request):
+            return s  # nothing changed (the common case)
         return _replace(s, candidate=cand, candidate_since=since, request=req,
                                    filtered=filtered, t_request=t_request)
 
     def _transitions(self, s: PlannerState, u: PlannerInputs,
                      soles: Optional[_SolePolygons] = None) -> PlannerState:
         cfg = self.config
-        soles = soles or _SolePolygons(self, u.X_soles)
         t, req, phase, stance = u.t, s.request, s.phase, s.stance
+        if phase == Phase.DOUBLE and req == DOUBLE_SUPPORT:
+            return s  # standing, nothing requested: no transition to check
+        soles = soles or _SolePolygons(self, u.X_soles)
         h = max(float(u.com_measured[2]), 0.1)
         c_meas = np.asarray(u.com_measured[:2], float)
         v_meas = np.asarray(u.com_measured[3:5], float)
@@ -673,6 +678,7 @@ class SupportPhasePlanner:
         sag, dz_target, f_target, swing_tilt = s.sag, 0.0, math.nan, 0.0
         flying = sw >= 0 and (s.phase == Phase.SWING or (s.phase == Phase.LAND and not s.touched))
         grounded = sw >= 0 and not flying and s.phase != Phase.DOUBLE
+        released = []
         for k in range(2):
             if k == sw and flying:
                 if abs(s.off_v[k, 2]) < 0.5 * cfg.landing_speed_mps:  # slow: no tracking lag
@@ -723,12 +729,15 @@ class SupportPhasePlanner:
                 off[k] = s.off[k] + off_v[k] * dt
                 off[k, 2], off_v[k, 2] = z, (z - s.off[k, 2]) / dt
             else:  # double support: release everything
-                off_v[k] = -s.off[k] / cfg.release_s
-                off[k] = s.off[k] + off_v[k] * dt
-                tilt_rate[k] = -tilt[k] / cfg.release_s
-                tilt[k] = tilt[k] + tilt_rate[k] * dt
-                shift_rate[k] = -shift[k] / cfg.release_s
-                shift[k] = shift[k] + shift_rate[k] * dt
+                released.append(k)
+        if released:  # the rows released (both at once in DOUBLE: elementwise, the same)
+            k = released[0] if len(released) == 1 else slice(None)
+            off_v[k] = -s.off[k] / cfg.release_s
+            off[k] = s.off[k] + off_v[k] * dt
+            tilt_rate[k] = -tilt[k] / cfg.release_s
+            tilt[k] = tilt[k] + tilt_rate[k] * dt
+            shift_rate[k] = -shift[k] / cfg.release_s
+            shift[k] = shift[k] + shift_rate[k] * dt
         swing_height = float(u.X_soles[sw][1][2] - s.z_anchor[sw]) if sw >= 0 else 0.0
         return _replace(
             s, off=off, off_v=off_v, off_a=off_a, tilt=tilt, tilt_rate=tilt_rate, sag=sag,
