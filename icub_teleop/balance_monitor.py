@@ -234,7 +234,7 @@ class BalanceMonitor(LeafSystem):
         if feet:
             # rounded to 0.1 mm: the same polygon tick after tick while the
             # feet stand still (consumers cache on its vertices; so does this)
-            pts = np.round(np.vstack([p_WC_all[k][:, :2] for k in feet]), 4)
+            pts = np.concatenate([p_WC_all[k][:, :2] for k in feet]).round(4)
             key = pts.tobytes()
             if key == self._feet_key:
                 feet_poly = self._feet_hull

@@ -170,7 +170,7 @@ def _convex_hull(P: np.ndarray, tol: float) -> SupportPolygon:
     if P.ndim != 2 or P.shape[1] < 2:
         raise ValueError(f"points must be an (N, 2) array, got shape {P.shape}")
     P = P[:, :2]
-    if not np.all(np.isfinite(P)):
+    if not np.isfinite(P).all():
         raise ValueError("support points contain NaN or inf")
     if P.shape[0] < 3:
         raise DegeneratePolygonError(f"{P.shape[0]} point(s) span no area; need >= 3 non-collinear")
@@ -205,21 +205,24 @@ def _convex_hull(P: np.ndarray, tol: float) -> SupportPolygon:
     if len(hull) < 3:
         raise DegeneratePolygonError(
             f"support points are collinear or coincident (hull has {len(hull)} vertex/vertices)")
-    if _is_sliver(hull, tol):  # thinner than tol everywhere
+    # One pass over the edges e: the shoelace products (for the sliver
+    # test), the unit outward normals (ey, -ex) / |e| and their offsets (as
+    # _halfspaces_of_ccw computes them).
+    A, b, products = [], [], []
+    for (x0, y0), (x1, y1) in zip(hull, hull[1:] + hull[:1]):
+        products.append((x0 * y1, x1 * y0))
+        nx, ny = y1 - y0, -(x1 - x0)
+        norm = math.sqrt(nx * nx + ny * ny)
+        if norm != 0.0:  # else numpy's NaN normal, refused below
+            nx, ny = nx / norm, ny / norm
+            A.append([nx, ny])
+            b.append(0.0 + nx * x0 + ny * y0)  # einsum's sum starts at +0.0 (b is never -0.0)
+    if _is_sliver(hull, products, tol):  # thinner than tol everywhere
         a = _shoelace_area(np.array(hull))
         raise DegeneratePolygonError(
             f"support polygon has zero area ({a:.3g} m^2, thinner than {tol} m)")
-    # Unit outward normals (ey, -ex) / |e| of the edges e and their offsets
-    # (as _halfspaces_of_ccw computes them).
-    A, b = [], []
-    for (x0, y0), (x1, y1) in zip(hull, hull[1:] + hull[:1]):
-        nx, ny = y1 - y0, -(x1 - x0)
-        norm = math.sqrt(nx * nx + ny * ny)
-        if norm == 0.0:  # numpy: a NaN normal, refused by SupportPolygon
-            raise ValueError("support polygon has non-finite vertices or halfspaces")
-        nx, ny = nx / norm, ny / norm
-        A.append([nx, ny])
-        b.append(0.0 + nx * x0 + ny * y0)  # einsum's sum starts at +0.0 (b is never -0.0)
+    if len(A) < len(hull):
+        raise ValueError("support polygon has non-finite vertices or halfspaces")
     return SupportPolygon._of_hull(hull, A, b)
 
 
@@ -254,18 +257,19 @@ def _near_line(o: list[float], a: list[float], c: list[float], tol: float) -> bo
     return cross <= tol * float(np.hypot(dx, dy))
 
 
-def _is_sliver(hull: list[list[float]], tol: float) -> bool:
+def _is_sliver(hull: list[list[float]], products: list[tuple[float, float]],
+               tol: float) -> bool:
     """area <= tol diameter / 2 (shoelace area [m^2] and largest vertex
-    distance [m], computed on arrays). Decided on Python floats when the area
-    clearly exceeds the bound: the two summation orders of the area differ
-    by far less than err, and the bounding box's w + h bounds the diameter."""
+    distance [m], computed on arrays). products: per edge (x0 y1, x1 y0).
+    Decided on Python floats when the area clearly exceeds the bound: the
+    two summation orders of the area differ by far less than err, and the
+    bounding box's w + h bounds the diameter."""
     K = len(hull)
     if 0.0 <= tol < math.inf and K <= 64:
         xs = [p[0] for p in hull]
         ys = [p[1] for p in hull]
-        terms = [(xs[i - 1] * ys[i], xs[i] * ys[i - 1]) for i in range(K)]
-        a = 0.5 * sum(u - v for u, v in terms)
-        err = 1e-14 * (K + 2) * sum(abs(u) + abs(v) for u, v in terms)
+        a = 0.5 * sum(u - v for u, v in products)
+        err = 1e-14 * (K + 2) * sum(abs(u) + abs(v) for u, v in products)
         diameter_bound = 1.01 * ((max(xs) - min(xs)) + (max(ys) - min(ys)))
         if a - err > 0.5 * tol * diameter_bound:
             return False
@@ -337,7 +341,7 @@ def signed_distance(poly: SupportPolygon, p: np.ndarray) -> np.ndarray | float:
     """
     P = np.asarray(p, dtype=float)
     if P.ndim == 1:
-        return float(np.min(poly.b - poly.A @ P))
+        return float((poly.b - poly.A @ P).min())
     return np.min(poly.b[None, :] - P @ poly.A.T, axis=1)
 
 

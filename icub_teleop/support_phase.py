@@ -469,12 +469,14 @@ class SupportPhasePlanner:
 
     # -- geometry
     def sole_polygon(self, X) -> SupportPolygon:
+        """Hull of the sole's corners at X = (R, p), rounded to 0.1 mm [m]."""
         R, p = X
-        return polygon.convex_hull(np.round((self.p_SC @ R.T + p)[:, :2], 4))
+        return polygon.convex_hull((self.p_SC @ R.T + p)[:, :2].round(4))
 
     def double_polygon(self, Xs) -> SupportPolygon:
-        pts = np.vstack([(self.p_SC @ R.T + p)[:, :2] for R, p in Xs])
-        return polygon.convex_hull(np.round(pts, 4))
+        """Hull of both soles' corners, rounded to 0.1 mm [m]."""
+        pts = np.concatenate([(self.p_SC @ R.T + p)[:, :2] for R, p in Xs])
+        return polygon.convex_hull(pts.round(4))
 
     @staticmethod
     def _grow(m: tuple, extra: float) -> tuple:
