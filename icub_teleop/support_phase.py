@@ -538,7 +538,7 @@ class SupportPhasePlanner:
                 and filtered == s.filtered and t_request is s.t_request):
             return s  # nothing changed (the common case)
         return _replace(s, candidate=cand, candidate_since=since, request=req,
-                                   filtered=filtered, t_request=t_request)
+                        filtered=filtered, t_request=t_request)
 
     def _transitions(self, s: PlannerState, u: PlannerInputs,
                      soles: Optional[_SolePolygons] = None) -> PlannerState:
