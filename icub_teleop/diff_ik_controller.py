@@ -344,6 +344,12 @@ class DifferentialIkController(LeafSystem):
             prerequisites_of_calc={self.discrete_state_ticket(self._switch_index)})
 
     # ------------------------------------------------------------ helpers
+    def used_joint_rows(self, stack: int = 0) -> np.ndarray:
+        """Indices (into the 32 joints) of q_desired / q_desired_rate that the
+        posture tasks of support stack `stack` track; a non-finite value in
+        any other row (e.g. the legs, only logged) is ignored."""
+        return self._posture_rows[stack].copy()
+
     def status_names(self) -> list[str]:
         L = self.num_levels
         return ([f"level{k + 1}_ok" for k in range(L)]

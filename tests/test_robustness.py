@@ -585,7 +585,9 @@ def test_the_controller_never_sends_a_non_finite_or_unsafe_command(lone_controll
     """Arbitrary references (NaN, inf, 1e300 included) straight into the
     controller: no exception escapes, every command is finite, inside the
     commanded range and the speed limits; a tick that cannot be solved
-    holds the last command at rest and is counted."""
+    holds the last command at rest and is counted, and so does every tick
+    with a non-finite reference the stack uses (the legs' rows are only
+    logged: test_diff_ik_controller checks a NaN there is ignored)."""
     ctrl, sim = lone_controller
     icub, ctx = ctrl.icub, sim.get_context()
     i_held = ctrl.status_names().index("fallback_count")
@@ -603,5 +605,7 @@ def test_the_controller_never_sends_a_non_finite_or_unsafe_command(lone_controll
         if ctrl.GetOutputPort("status").Eval(ctx)[i_held] > held:  # held: nothing new sent
             np.testing.assert_array_equal(cmd[:32], before[:32])
             assert not cmd[32:].any()
-        if not all(np.isfinite(a).all() for a in (q, qd, p, v, b)):
+        rows = ctrl.used_joint_rows()  # torso, head, arms
+        assert rows.size == 20 and not set(rows) & set(icub.group_indices("left_leg"))
+        if not all(np.isfinite(a).all() for a in (q[rows], qd[rows], p, v, b)):
             assert ctrl.GetOutputPort("status").Eval(ctx)[i_held] > held
