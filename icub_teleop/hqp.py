@@ -695,10 +695,17 @@ class HierarchicalQp:
                 good = self._valid(xk, C, d, lower, upper, 1e-9, 1e-8)
                 fallback[k] = not good
             if not good and self.solver in ("daqp", "active_set"):
-                res = solve_box_eq_qp(H, g, C, d, lo_all, hi_all, x, guess=self._guess[k])
+                # after DAQP the last working set is stale: no guess then.
+                # DAQP fails on degenerate levels (more active bounds plus
+                # equalities than variables, e.g. 25 + 17 > 38 with the legs
+                # at their limits); there the null-space face solve meets the
+                # equalities to ~3e-8 relative (cond H ~ 1e4), so 1e-7 (still
+                # 10x inside the 1e-6 hard-priority guarantee of the tests)
+                guess = self._guess[k] if self.solver == "active_set" else None
+                res = solve_box_eq_qp(H, g, C, d, lo_all, hi_all, x, guess=guess)
                 self._guess[k] = (res.at_lower, res.at_upper) if res.success else None
                 iters[k] = res.iterations
-                if res.success and self._valid(res.x, C, d, lower, upper, 1e-9, 1e-8):
+                if res.success and self._valid(res.x, C, d, lower, upper, 1e-9, 1e-7):
                     xk, good = res.x, True
                 else:
                     fallback[k] = True

@@ -37,8 +37,12 @@ def test_a_dropout_holds_then_blends_back_in_without_a_velocity_step(tmp_path, s
     events = r.summary["command"]["input_events"]
     assert [e["kind"] for e in events] == ["interruption", "resume", "interruption"]
     dropout, resume = events[0], events[1]  # (then the end of the stream)
-    # the dropout: 0.5 s of stream at 0.3x, in simulated time at most that
-    assert 0.2 < resume["start_s"] - dropout["start_s"] <= 0.5 / 0.3 + 0.1
+    # the dropout: 0.5 s of stream (120 samples lost, asserted above in the
+    # stream's own clock), 1.67 s of wall time at 0.3x. In simulated time it
+    # lasts well over the 0.1 s stale timeout; no upper bound: a simulation
+    # paced at real time that lags the stream catches up during the gap, so
+    # the gap's simulated length depends on the machine's load (seen: 1.83 s)
+    assert 0.2 < resume["start_s"] - dropout["start_s"]
     steps = (dropout["max_velocity_step_rad_s"], resume["max_velocity_step_rad_s"])
     if smooth:
         assert max(steps) <= LIMIT, steps
