@@ -18,13 +18,19 @@ tasks.JointLimits). Within a level the tasks add with their weights (soft
 priority); `/` between levels is the strict (hard) priority.
 
 Solvers (`solver=`), all on the same problem:
-- "daqp" (default): DAQP (Arnstrom, Bemporad, Axehill 2022), a dual
-  active-set method in C on the level as one QP (the box as simple bounds,
-  the higher levels' rows as equalities), warm-started with the previous
-  tick's active set; its answer is checked as the others' and a level it
-  does not solve goes to "active_set", then to Clarabel, counted. It is the
-  fastest here (benchmarks/bench_controller.py): ~17 us per level against
-  ~90 us for "active_set", with the same optimum (to ~1e-9 relative).
+- "active_set" (default) is described below; first the faster option.
+- "daqp": DAQP (Arnstrom, Bemporad, Axehill 2022), a dual active-set method
+  in C, on the level as one QP (the box as simple bounds, the higher levels'
+  rows as equalities); ~17 us per level against ~90 us, the same optimum
+  (to ~5e-7 relative along flat directions) on 23040 levels captured from
+  real motions. Not the default: DAQP reports degenerate levels (more active
+  bounds plus equalities than variables, e.g. the legs at their limits
+  under the feet rows) infeasible. Then the whole tick is solved again with
+  "active_set" from level 1 (counted as fallbacks), but after a stretch of
+  DAQP ticks the active set starts without its own recent working sets, and
+  on such faces its null-space solve can miss the 1e-8 equality check
+  (Hypothesis found ticks held that way). Making DAQP robust there (its
+  active set as the guess, or the dependent rows removed) is open work.
 - "active_set": an exact active-set method on the box plus the
   equalities (`solve_box_eq_qp`). Each level first tries the previous
   tick's working set (one KKT solve; accepted only if it satisfies the KKT
@@ -68,7 +74,7 @@ from pydrake.solvers import (
 
 from .tasks import RobotKinematics, Task
 
-SOLVERS = ("daqp", "active_set", "osqp", "clarabel", "eqp_osqp")
+SOLVERS = ("active_set", "daqp", "osqp", "clarabel", "eqp_osqp")
 
 
 # ---------------------------------------------------------------- parser
@@ -578,7 +584,7 @@ class HierarchicalQp:
     Per tick: `solve(kin, lower, upper)` with lower/upper the bounds (len(bounded),)."""
 
     def __init__(self, levels: Sequence[Sequence[tuple[Task, float]]], num_velocities: int,
-                 bounded: np.ndarray, *, damping: float = 1e-4, solver: str = "daqp",
+                 bounded: np.ndarray, *, damping: float = 1e-4, solver: str = "active_set",
                  osqp_eps: float = 1e-7) -> None:
         if not levels or any(len(lev) == 0 for lev in levels):
             raise ValueError("a stack needs at least one level, each with at least one task")
@@ -671,14 +677,39 @@ class HierarchicalQp:
         return self._solve_rows(lower, upper, 0.0)
 
     def _solve_rows(self, lower: np.ndarray, upper: np.ndarray, jac_ms: float) -> HqpResult:
+        lo_all, hi_all = self._lower, self._upper
+        lo_all[self.bounded] = lower
+        hi_all[self.bounded] = upper
+        if self.solver == "daqp":
+            x, ok, fallback, iters, level_ms = self._cascade(lower, upper, "daqp")
+            if fallback.any():
+                # DAQP reports degenerate levels (more active bounds plus
+                # equalities than variables, e.g. the legs at their limits
+                # under the feet rows) infeasible: the whole tick again with
+                # the exact active set, from level 1, as solver="active_set"
+                # would (its levels' answers depend on the levels above)
+                x, ok, fb, iters, ms = self._cascade(lower, upper, "active_set")
+                fallback |= fb
+                level_ms += ms
+        else:
+            x, ok, fallback, iters, level_ms = self._cascade(lower, upper, self.solver)
+        if ok.all():
+            self._warm = x
+        L = self.num_levels
+        residual = np.array([self._residual(k, x) for k in range(L)])
+        return HqpResult(x, ok, residual, iters, fallback, jac_ms, level_ms)
+
+    def _cascade(self, lower: np.ndarray, upper: np.ndarray, solver: str):
+        """Levels 1..L with `solver` ("daqp": stops at the first level DAQP
+        does not solve, marked in fallback; "active_set": Clarabel for a
+        level it does not finish; the MP solvers). Returns (x, ok, fallback,
+        iterations, level_ms)."""
         L = self.num_levels
         ok = np.zeros(L, dtype=bool)
         fallback = np.zeros(L, dtype=bool)
         iters = np.zeros(L, dtype=int)
         level_ms = np.zeros(L)
         lo_all, hi_all = self._lower, self._upper
-        lo_all[self.bounded] = lower
-        hi_all[self.bounded] = upper
         x = np.clip(self._warm, lo_all, hi_all)  # feasible start of level 1
         A, b, sw = self._A, self._b, self._sqrt_w
         for k in range(L):
@@ -689,39 +720,33 @@ class HierarchicalQp:
             g = -2.0 * (Aw.T @ (sw[r0:r1] * b[r0:r1]))
             C = A[:r0] if k else None
             d = C @ x if k else None
-            xk, good = None, False
-            if self.solver == "daqp":
+            if solver == "daqp":
                 xk, iters[k] = self._daqp[k].solve(H, g, C, d, lo_all, hi_all)
                 good = self._valid(xk, C, d, lower, upper, 1e-9, 1e-8)
-                fallback[k] = not good
-            if not good and self.solver in ("daqp", "active_set"):
-                # after DAQP the last working set is stale: no guess then.
-                # DAQP fails on degenerate levels (more active bounds plus
-                # equalities than variables, e.g. 25 + 17 > 38 with the legs
-                # at their limits); there the null-space face solve meets the
-                # equalities to ~3e-8 relative (cond H ~ 1e4), so 1e-7 (still
-                # 10x inside the 1e-6 hard-priority guarantee of the tests)
-                guess = self._guess[k] if self.solver == "active_set" else None
-                res = solve_box_eq_qp(H, g, C, d, lo_all, hi_all, x, guess=guess)
-                self._guess[k] = (res.at_lower, res.at_upper) if res.success else None
-                iters[k] = res.iterations
-                if res.success and self._valid(res.x, C, d, lower, upper, 1e-9, 1e-7):
-                    xk, good = res.x, True
-                else:
+                level_ms[k] = (time.perf_counter() - tk) * 1e3
+                if not good:
                     fallback[k] = True
-            if not good:
-                xk, good = self._mp[k].solve(H, g, C, d, lower, upper, self._warm_levels[k])
-                good = good and self._valid(xk, C, d, lower, upper, 1e-5, 1e-5)
-            level_ms[k] = (time.perf_counter() - tk) * 1e3
-            if not good:
-                break
+                    break
+            else:
+                xk, good = None, False
+                if solver == "active_set":
+                    res = solve_box_eq_qp(H, g, C, d, lo_all, hi_all, x, guess=self._guess[k])
+                    self._guess[k] = (res.at_lower, res.at_upper) if res.success else None
+                    iters[k] = res.iterations
+                    if res.success and self._valid(res.x, C, d, lower, upper, 1e-9, 1e-8):
+                        xk, good = res.x, True
+                    else:
+                        fallback[k] = True
+                if not good:
+                    xk, good = self._mp[k].solve(H, g, C, d, lower, upper, self._warm_levels[k])
+                    good = good and self._valid(xk, C, d, lower, upper, 1e-5, 1e-5)
+                level_ms[k] = (time.perf_counter() - tk) * 1e3
+                if not good:
+                    break
             ok[k] = True
             x = np.clip(xk, lo_all, hi_all)  # MP solvers: exactly inside the box
             self._warm_levels[k] = x
-        if ok.all():
-            self._warm = x
-        residual = np.array([self._residual(k, x) for k in range(L)])
-        return HqpResult(x, ok, residual, iters, fallback, jac_ms, level_ms)
+        return x, ok, fallback, iters, level_ms
 
     def _valid(self, x, C, d, lower, upper, box_tol: float, eq_tol: float) -> bool:
         """Finite, inside the box (within box_tol) and on the higher levels'
