@@ -68,7 +68,6 @@ that held trajectory to the live ones over `blend_s` (quintic weight: no jump
 in position or velocity).
 """
 
-import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -91,6 +90,7 @@ from .motion.model import (
 )
 from .motion.rotations import quat_to_matrix, rot_x, rot_y, rot_z, rpy_from_matrix
 from .paths import models_dir
+from .records import fast_replace
 from .robot import GROUPS, JOINT_NAMES, joint_groups
 
 PathLike = Union[str, Path]
@@ -395,27 +395,6 @@ def load_retargeting_config(path: PathLike) -> RetargetingConfig:
 # ---------------------------------------------------------------------------
 # Small helpers
 # ---------------------------------------------------------------------------
-_FIELD_NAMES: dict[type, frozenset] = {}
-
-
-def _replace(obj, **changes):
-    """dataclasses.replace(obj, **changes) for the frozen state classes here
-    (RetargetingState, SmootherState: no __post_init__, no InitVar, no
-    cached properties): a copy of obj's attributes with the changes, without
-    replace's field-by-field __init__ call (~4x faster; the mapper replaces
-    its states a few times per tick). Unknown names raise TypeError."""
-    cls = type(obj)
-    names = _FIELD_NAMES.get(cls)
-    if names is None:
-        names = _FIELD_NAMES[cls] = frozenset(f.name for f in dataclasses.fields(cls))
-    if not names.issuperset(changes):
-        raise TypeError(f"{cls.__name__} has no field(s) {sorted(set(changes) - names)}")
-    new = object.__new__(cls)
-    new.__dict__.update(obj.__dict__)
-    new.__dict__.update(changes)
-    return new
-
-
 def wrap_angle(a):
     """Angles [rad] wrapped into (-pi, pi]."""
     return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
@@ -1012,12 +991,12 @@ class Retargeter:
             reason, problem = step_problem(frame.joint_angles, frame.p_WS,
                                            reference.joint_angles, reference.p_WS, dt, checks)
             if reason and state.last_good is None:  # the candidate was the odd one
-                return self._reject(_replace(state, candidate=frame, **seen),
+                return self._reject(fast_replace(state, candidate=frame, **seen),
                                     "start_unconfirmed", f"live start not confirmed: {problem}")
         start = state.start
         if not reason and start is None:
             if checks.confirm_start and state.candidate is None:
-                return _replace(state, candidate=frame, **seen)
+                return fast_replace(state, candidate=frame, **seen)
             try:
                 start = HumanStart.from_frame(state.candidate or frame,
                                               source="first received frame")
@@ -1032,7 +1011,7 @@ class Retargeter:
             except (ValueError, ArithmeticError, np.linalg.LinAlgError) as e:
                 reason, problem = "mapping_failed", f"mapping failed: {e}"
         if reason:
-            return self._reject(_replace(state, **seen), reason, problem)
+            return self._reject(fast_replace(state, **seen), reason, problem)
         interval = state.frame_interval_s
         if state.last_good is not None:
             dt = float(frame.t) - float(state.last_good.t)
@@ -1040,7 +1019,7 @@ class Retargeter:
             if di > 0 and 0.0 < dt <= self.config.rate_max_gap_s:  # per sample, no gaps
                 dt = dt / di
                 interval = dt if not math.isfinite(interval) else 0.95 * interval + 0.05 * dt
-        return _replace(
+        return fast_replace(
             state, start=start, output=out, contact=contact,
             clamp_counts=state.clamp_counts + clamped, frames_mapped=state.frames_mapped + 1,
             last_good=frame, good_now=math.nan if now is None else float(now), candidate=None,
@@ -1050,9 +1029,9 @@ class Retargeter:
     def _reject(state: RetargetingState, reason: str, problem: str) -> RetargetingState:
         counts = state.rejections.copy()
         counts[REJECTION_INDEX[reason]] += 1
-        return _replace(state, frames_rejected=state.frames_rejected + 1,
-                                   last_problem=f"{reason}: {problem}", rejections=counts,
-                                   rejected_since_good=state.rejected_since_good + 1)
+        return fast_replace(state, frames_rejected=state.frames_rejected + 1,
+                            last_problem=f"{reason}: {problem}", rejections=counts,
+                            rejected_since_good=state.rejected_since_good + 1)
 
     def _map(self, start: HumanStart, state: RetargetingState, frame: HumanFrame):
         cfg, r = self.config, self.robot
@@ -1307,8 +1286,8 @@ class ReferenceSmoother:
                 ref = (now, frame_t)
         ratio = st.clock_ratio + min(max(est - st.clock_ratio, -self.CLOCK_SLEW),
                                      self.CLOCK_SLEW)
-        return _replace(st, clock_ratio=ratio, clock_estimate=est, clock_ref=ref,
-                                   clock_updates=n)
+        return fast_replace(st, clock_ratio=ratio, clock_estimate=est, clock_ref=ref,
+                            clock_updates=n)
 
     def initial_state(self, out: RetargetingOutput) -> SmootherState:
         return SmootherState(CommandedReferences.of(out))
@@ -1325,9 +1304,9 @@ class ReferenceSmoother:
         v0 = refs.q_desired_rate
         if self.v_limit is not None:
             v0 = np.clip(v0, -self.v_limit, self.v_limit)
-        return _replace(st, q0=refs.q_desired, v0=v0,
-                                   com0=refs.p_WCoM_desired, base0=refs.base_ref,
-                                   t_coast=now, **changes)
+        return fast_replace(st, q0=refs.q_desired, v0=v0,
+                            com0=refs.p_WCoM_desired, base0=refs.base_ref,
+                            t_coast=now, **changes)
 
     def _moving(self, st: SmootherState, target: RetargetingOutput, t_target: float,
                 now: float) -> CommandedReferences:
@@ -1360,23 +1339,22 @@ class ReferenceSmoother:
                 st = self._hold_from(st, st.refs, now, mode=HOLD, decay_s=self.decay_s)
                 mode = HOLD
             else:
-                return _replace(st, refs=self._moving(st, target, t_target, now),
-                                           mode=TRACK, weight=0.0, t_refs=now)
+                return fast_replace(st, refs=self._moving(st, target, t_target, now),
+                                    mode=TRACK, weight=0.0, t_refs=now)
         if interrupted:
             if mode != HOLD:  # from the references sent last, moving on from then
                 st = self._hold_from(st, st.refs, min(st.t_refs, now), mode=HOLD,
                                      holds=st.holds + 1, decay_s=self.decay_s)
-            return _replace(st, refs=self._held(st, now), weight=1.0, t_refs=now)
+            return fast_replace(st, refs=self._held(st, now), weight=1.0, t_refs=now)
         if mode == HOLD:  # good samples again: blend from the held trajectory
-            st = _replace(st, mode=BLEND, t_blend=now, blends=st.blends + 1,
-                                     blend_s=self.blend_s, progress=0.0)
+            st = fast_replace(st, mode=BLEND, t_blend=now, blends=st.blends + 1,
+                              blend_s=self.blend_s, progress=0.0)
         elif resumed:  # after rejected samples: from the last references, extrapolated
             st = self._hold_from(st, st.refs, st.t_refs, mode=BLEND, t_blend=now,
                                  decay_s=math.inf, blends=st.blends + 1, progress=0.0)
             e = float(np.max(np.abs(self._moving(st, target, t_target, now).q_desired
                                     - self._held(st, now).q_desired)))
-            st = _replace(st, blend_s=self.blend_s * math.sqrt(
-                min(1.0, e / self.step_rad)))
+            st = fast_replace(st, blend_s=self.blend_s * math.sqrt(min(1.0, e / self.step_rad)))
         if st.mode == BLEND and st.blend_s > 0.0:
             h = self._held(st, now)
             x = self._moving(st, target, t_target, now)
@@ -1392,11 +1370,11 @@ class ReferenceSmoother:
                     q.clip(self.q_lower, self.q_upper), v,
                     w * h.p_WCoM_desired + (1.0 - w) * x.p_WCoM_desired,
                     w * h.base_ref + (1.0 - w) * x.base_ref)
-                return _replace(st, refs=refs, weight=w, t_refs=now, progress=s)
+                return fast_replace(st, refs=refs, weight=w, t_refs=now, progress=s)
         if st.mode == BLEND:
-            st = _replace(st, mode=TRACK)
-        return _replace(st, refs=self._moving(st, target, t_target, now), weight=0.0,
-                                   t_refs=now)
+            st = fast_replace(st, mode=TRACK)
+        return fast_replace(st, refs=self._moving(st, target, t_target, now), weight=0.0,
+                            t_refs=now)
 
 
 _TIME_CODE_RESOLUTION_S = 1.0e-3 + 1e-9  # MVN stream header time code: ms

@@ -93,6 +93,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from . import polygon
 from .polygon import DegeneratePolygonError, SupportPolygon
+from .records import fast_replace
 from .robot import IcubModel
 from .tasks import quat_exp, quat_to_rotation, rotation_log
 from .zmp import ZmpCorrectorConfig
@@ -386,23 +387,6 @@ class PlannerState:
         return self
 
 
-_STATE_FIELDS = frozenset(f.name for f in dataclasses.fields(PlannerState))
-
-
-def _replace(s: PlannerState, **changes) -> PlannerState:
-    """dataclasses.replace(s, **changes) for the planner's state, which has
-    no __post_init__ and only init fields: the same new object, made by
-    copying its field values instead of calling the generated __init__ with
-    every one of them (a few times per tick)."""
-    unknown = changes.keys() - _STATE_FIELDS
-    if unknown:
-        raise TypeError(f"PlannerState has no field(s) {sorted(unknown)}")
-    new = object.__new__(type(s))
-    new.__dict__.update(s.__dict__)
-    new.__dict__.update(changes)
-    return new
-
-
 class _SolePolygons:
     """One tick's polygons of the measured soles (X_soles), each hull made
     once, on demand, for the planner's several uses of it."""
@@ -502,7 +486,7 @@ class SupportPhasePlanner:
         t = u.t
         if not s.initialized:
             p0 = np.asarray(u.p_WCoM_desired, float)[:2]
-            s = _replace(
+            s = fast_replace(
                 s, initialized=True, p_out=p0.copy(), p_from=p0.copy(), since=t,
                 candidate_since=t, R_anchor=tuple(np.array(X[0]) for X in u.X_soles),
                 p_anchor=tuple(np.array(X[1]) for X in u.X_soles),
@@ -515,7 +499,7 @@ class SupportPhasePlanner:
         plan = self.zmp_polygon(s, u, soles)
         margin = (float(polygon.signed_distance(plan, np.asarray(u.com_measured[:2])))
                   if plan is not None else math.nan)
-        return _replace(
+        return fast_replace(
             s, p_out=p_out, com_margin=margin, zmp_polygon=plan,
             single_support_s=s.single_support_s + (cfg.period_s if s.phase == Phase.SWING
                                                    else 0.0))
@@ -537,8 +521,8 @@ class SupportPhasePlanner:
         if (cand == s.candidate and since is s.candidate_since and req == s.request
                 and filtered == s.filtered and t_request is s.t_request):
             return s  # nothing changed (the common case)
-        return _replace(s, candidate=cand, candidate_since=since, request=req,
-                        filtered=filtered, t_request=t_request)
+        return fast_replace(s, candidate=cand, candidate_since=since, request=req,
+                            filtered=filtered, t_request=t_request)
 
     def _transitions(self, s: PlannerState, u: PlannerInputs,
                      soles: Optional[_SolePolygons] = None) -> PlannerState:
@@ -641,7 +625,7 @@ class SupportPhasePlanner:
                       and inside(P_double_cap, xi_ref) and inside(P_double_zmp, c_meas))
                 if settled(ok):
                     enter(Phase.DOUBLE, DOUBLE_SUPPORT, np.asarray(u.p_WCoM_desired, float))
-        return _replace(s, **new)
+        return fast_replace(s, **new)
 
     def stance_target(self, u: PlannerInputs, side: int) -> np.ndarray:
         return stance_com_target(u.X_soles[side - 1], self.p_SC, u.p_WCoM_desired,
@@ -741,7 +725,7 @@ class SupportPhasePlanner:
             shift_rate[k] = -shift[k] / cfg.release_s
             shift[k] = shift[k] + shift_rate[k] * dt
         swing_height = float(u.X_soles[sw][1][2] - s.z_anchor[sw]) if sw >= 0 else 0.0
-        return _replace(
+        return fast_replace(
             s, off=off, off_v=off_v, off_a=off_a, tilt=tilt, tilt_rate=tilt_rate, sag=sag,
             shift=shift, shift_rate=shift_rate,
             dz_target=dz_target, leg_lift=float(u.swing_target[2]), force_target=f_target,

@@ -584,10 +584,10 @@ class ZmpCorrection:
         self._W = np.diag(np.asarray(config.regularisation_weights, dtype=float))
         self._source = config.reference_source_enum
         self._target = config.regularisation_target_enum
-        self._shrunk: dict[tuple[bytes, float], SupportPolygon] = {}
-        # the last (polygon, margin, result) of shrunk_polygon / capture_polygon:
-        # the same polygon object tick after tick skips the content key
-        self._last_shrunk: tuple | None = None
+        # capture polygons by content (the margin halving, and its warning,
+        # once per polygon); the last (polygon, margin, result): the same
+        # polygon object tick after tick skips the content key
+        self._capture: dict[tuple[bytes, float], SupportPolygon] = {}
         self._last_capture: tuple | None = None
         self.last_error: str = ""
 
@@ -603,20 +603,9 @@ class ZmpCorrection:
 
     def shrunk_polygon(self, polygon: SupportPolygon,
                        single_support: bool = False) -> SupportPolygon:
-        """polygon shrunk by the (double or single support) margins, cached by content."""
-        margin = self.margin_xy(single_support)
-        last = self._last_shrunk
-        if last is not None and last[0] is polygon and last[1] == margin:
-            return last[2]
-        key = (polygon.vertices.tobytes(), margin)
-        s = self._shrunk.get(key)
-        if s is None:
-            s = shrink(polygon, margin)
-            if len(self._shrunk) > 16:
-                self._shrunk.clear()
-            self._shrunk[key] = s
-        self._last_shrunk = (polygon, margin, s)
-        return s
+        """polygon shrunk by the (double or single support) margins
+        (polygon.shrink: memoised on the polygon object, then by content)."""
+        return shrink(polygon, self.margin_xy(single_support))
 
     def capture_polygon(self, zmp_polygon: SupportPolygon) -> SupportPolygon:
         """The ZMP polygon shrunk by capture_margin_m; by a half, a quarter...
@@ -626,8 +615,8 @@ class ZmpCorrection:
         if (last is not None and last[0] is zmp_polygon
                 and last[1] == self.config.capture_margin_m):
             return last[2]
-        key = (zmp_polygon.vertices.tobytes(), -self.config.capture_margin_m)
-        s = self._shrunk.get(key)
+        key = (zmp_polygon.vertices.tobytes(), self.config.capture_margin_m)
+        s = self._capture.get(key)
         if s is None:
             m = self.config.capture_margin_m
             s = zmp_polygon
@@ -641,7 +630,9 @@ class ZmpCorrection:
                 _log.warning("capture_margin_m %.4g m leaves no area of the ZMP polygon; "
                              "using %.4g m", self.config.capture_margin_m,
                              m if s is not zmp_polygon else 0.0)
-            self._shrunk[key] = s
+            if len(self._capture) > 16:
+                self._capture.clear()
+            self._capture[key] = s
         self._last_capture = (zmp_polygon, self.config.capture_margin_m, s)
         return s
 
