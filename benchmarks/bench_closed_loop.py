@@ -3,8 +3,10 @@
 period (1, 2, 4, 10 ms: controller, mapper, ZMP corrector and MvnSource
 together) and the contact approximation (sap, lagged); baseline: the plant
 alone (the `stand` scenario: PD holding the start posture, the balance
-monitor and its loggers) in the same process. And where the time goes: a
-cProfile of the squat run.
+monitor and its loggers) in the same process. The controller's QP solver
+(the default against `daqp`, alternating runs). And where the time goes:
+each teleop system's thread CPU time per tick inside the squat run, and a
+cProfile of it.
 
 Real-time factor = simulated s / wall s of Simulator.AdvanceTo (diagram built
 and initialised beforehand, no Meshcat); also per CPU s (process time),
@@ -12,15 +14,31 @@ which other jobs on the machine disturb less.
 """
 
 import cProfile
+import dataclasses
+import functools
+import importlib
 import io
 import pstats
+import time
 from .common import Timer, log, quiet, ratio, stats
 
 PERIODS_S = (0.001, 0.002, 0.004, 0.010)
 TARGET_RTF = 1.0
 
 
-def _scenario(name: str, period_s: float | None = None, contact: str | None = None):
+# the per-tick update of each teleop system (class, method), timed in place
+SYSTEM_UPDATES = (
+    ("icub_teleop.diff_ik_controller", "DifferentialIkController", "_tick"),
+    ("icub_teleop.balance_monitor", "BalanceMonitor", "_update"),
+    ("icub_teleop.retargeting_mapper", "RetargetingMapper", "_update"),
+    ("icub_teleop.support_phase", "SupportPhaseManager", "_update"),
+    ("icub_teleop.zmp_corrector", "ZmpCorrector", "_tick"),
+    ("icub_teleop.mvn_source", "MvnSource", "_latch"),
+)
+
+
+def _scenario(name: str, period_s: float | None = None, contact: str | None = None,
+              solver: str | None = None):
     from icub_teleop.kinematic import with_periods
     from icub_teleop.scenario import load_scenario
 
@@ -31,6 +49,8 @@ def _scenario(name: str, period_s: float | None = None, contact: str | None = No
         sc = with_periods(sc, period_s, monitor=False)
     if contact is not None:
         sc.plant_config.discrete_contact_approximation = contact  # a fresh scenario's
+    if solver is not None:
+        sc.controller = dataclasses.replace(sc.controller, solver=solver)
     return sc
 
 
@@ -73,6 +93,42 @@ def _series(sc, sim_s: float, repeats: int) -> dict:
     runs = [rtf_run(sc, sim_s) for _ in range(repeats)]
     return {"rtf": stats([r["rtf"] for r in runs]), "rtf_cpu": stats([r["rtf_cpu"] for r in runs]),
             "fell": [r["fell"] for r in runs], "runs": runs}
+
+
+def system_cpu(sim_s: float) -> dict:
+    """Thread CPU time [ms per controller tick] of each teleop system's
+    update over the squat (its update methods wrapped for the run), and the
+    rest of Simulator.AdvanceTo (the plant, Drake's events and ports)."""
+    acc: dict[str, float] = {}
+    originals = []
+    for module, cls_name, method in SYSTEM_UPDATES:
+        cls = getattr(importlib.import_module(module), cls_name)
+        f = getattr(cls, method)
+        originals.append((cls, method, f))
+
+        def timed(*a, _f=f, _name=cls_name, **k):
+            t0 = time.thread_time()
+            try:
+                return _f(*a, **k)
+            finally:
+                acc[_name] = acc.get(_name, 0.0) + time.thread_time() - t0
+        setattr(cls, method, functools.wraps(f)(timed))
+    try:
+        sc = _scenario("squat")
+        built, sim = _build(sc)  # the systems bind the wrapped methods
+        t0 = time.thread_time()
+        sim.AdvanceTo(sim_s)
+        total = time.thread_time() - t0
+        for close in built.on_close:
+            close()
+    finally:
+        for cls, method, f in originals:
+            setattr(cls, method, f)
+    ticks = sim_s / sc.controller.period_s
+    out = {k: v / ticks * 1e3 for k, v in acc.items()}
+    out["rest of AdvanceTo"] = (total - sum(acc.values())) / ticks * 1e3
+    out["total"] = total / ticks * 1e3
+    return out
 
 
 def profile_squat(sim_s: float, top: int = 25) -> dict:
@@ -127,6 +183,18 @@ def run(quick: bool = False) -> dict:
             details["contact"][c] = _series(_scenario("squat", contact=c), sweep_s, repeats)
             details["contact"][f"stand_{c}"] = _series(_scenario("stand", contact=c), sweep_s,
                                                        repeats)
+        log(f"closed loop: squat, solver default vs daqp, {repeats} x {sim_s} s each")
+        default_solver = _scenario("squat").controller.solver
+        runs = {default_solver: [], "daqp": []}
+        for _ in range(repeats):  # alternating, so that drifts of the machine hit both
+            for solver in runs:
+                runs[solver].append(rtf_run(_scenario("squat", solver=solver), sim_s))
+        details["solver"] = {k: {"rtf": stats([r["rtf"] for r in v]),
+                                 "rtf_cpu": stats([r["rtf_cpu"] for r in v]),
+                                 "fell": [r["fell"] for r in v]} for k, v in runs.items()}
+        details["solver_default"] = default_solver
+        log(f"closed loop: per-system CPU of squat, {sim_s} s")
+        details["system_cpu_ms_per_tick"] = system_cpu(sim_s)
         log(f"closed loop: cProfile of squat, {sim_s} s")
         details["profile"] = profile_squat(sim_s)
     g = "2 closed loop"
@@ -153,6 +221,15 @@ def run(quick: bool = False) -> dict:
                          baseline=f"stand[{c}] {b['rtf']['median']:.2f}",
                          ratio=ratio(r["rtf"], b["rtf"]),
                          note="fell" if any(r["fell"]) else None))
+    sv, d = details["solver"], details["solver_default"]
+    for solver in sv:
+        rows.append(dict(group=g, figure=f"  squat, solver {solver}", unit="x",
+                         **_dist(sv[solver]["rtf"]), baseline=f"{d} (alternating)",
+                         ratio=ratio(sv[solver]["rtf"], sv[d]["rtf"]),
+                         note="fell" if any(sv[solver]["fell"]) else None))
+    for name, ms in details["system_cpu_ms_per_tick"].items():
+        rows.append(dict(group=g, figure=f"  squat CPU per tick: {name}", unit="ms",
+                         median=ms, n=1))
     return {"rows": rows, "details": details}
 
 
