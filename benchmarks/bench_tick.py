@@ -92,6 +92,9 @@ def run(quick: bool = False) -> dict:
             log(f"tick: DifferentialIkController, {name} stack, {ticks} ticks")
             details["ik"][name] = bench_controller.run_ours(load_controller_config().solver,
                                                             ticks, stack=stack)
+        if load_controller_config().solver != "daqp":
+            log(f"tick: DifferentialIkController, shipped stack, solver daqp, {ticks} ticks")
+            details["ik_daqp"] = bench_controller.run_ours("daqp", ticks)
         details["pink"] = pink
     best = min(pink, key=lambda b: pink[b]["tick_ms"]["median"]) if pink else None
     details["pink_best_backend"] = best
@@ -124,6 +127,14 @@ def run(quick: bool = False) -> dict:
                        target="ratio <= 1.0", met=r is not None and r <= 1.0,
                        miss=None if r is None or r <= 1.0 else f"{r:.2f}x pink[{best}]")
             row["ratios_all_backends"] = {b: ratio(ours, p["tick_ms"]) for b, p in pink.items()}
+        rows.append(row)
+    if "ik_daqp" in details:
+        d, ours = details["ik_daqp"]["tick_ms"], details["ik"]["shipped"]["tick_ms"]
+        row = dict(group="1 controller tick", figure="  IK tick, shipped stack, solver daqp",
+                   unit="ms", **_dist(d), baseline=f"default {ours['median']:.3f} ms",
+                   ratio=ratio(d, ours))
+        if best:
+            row["note"] = f"{ratio(d, pink[best]['tick_ms']):.2f}x pink[{best}]"
         rows.append(row)
     for b, p in pink.items():
         rows.append(dict(group="1 controller tick", figure=f"  baseline pink[{b}], one weighted QP",
