@@ -379,9 +379,10 @@ def solve_qp2_exact(Q: np.ndarray, q: np.ndarray, G: np.ndarray, h: np.ndarray,
 def _polish(Q: np.ndarray, q: np.ndarray, G: np.ndarray, h: np.ndarray, x0: np.ndarray,
             act_tol: float, feas_tol: float, mu_tol: float
             ) -> tuple[np.ndarray, tuple[int, ...]] | None:
-    """Exact KKT point for the active set suggested by x0 (None if not found)."""
-    scale = 1.0 + float(np.abs(h).max())
-    ftol = feas_tol * scale
+    """Exact KKT point for the active set suggested by x0 (None if not found).
+    Feasible means inside every row by feas_tol [m], absolute: the ZMP the
+    corrector outputs is inside its polygon to that, whatever the offsets."""
+    ftol = feas_tol
 
     def feasible(x: np.ndarray) -> bool:
         return bool((G @ x <= h + ftol).all())
@@ -483,7 +484,7 @@ class ZmpQp:
                 except np.linalg.LinAlgError:
                     x_unc = None
                 if (x_unc is not None and np.isfinite(x_unc).all() and (
-                        Gr @ x_unc <= hr + 1e-12 * (1.0 + float(np.abs(hr).max()))).all()):
+                        Gr @ x_unc <= hr + 1e-12).all()):  # _polish's feasibility [m]
                     return ZmpQpSolution(True, x_unc, False, False, "unconstrained", True)
         G, h = self._G, self._h
         G[:] = 0.0

@@ -523,11 +523,13 @@ def test_arbitrary_human_frames_never_escape_and_every_command_is_safe(
         assert np.all(counts >= 0) and len(counts) == len(REJECTION_REASONS)
 
 
-def test_near_frames_of_the_property_test_are_mapped(chains):
+def test_near_frames_of_the_property_test_are_mapped(model, targets):
     """The "near" frames of the strategy pass the checks (the property test
-    exercises the mapping, not only the rejection)."""
+    exercises the mapping, not only the rejection). On a chain of its own:
+    the shared one carries whatever the property test's random frames left
+    (a last good frame, counters), which made this order-dependent."""
     rng = np.random.default_rng(0)
-    chain = chains[True]
+    chain = MapperAndController(model, targets, live=True)
     before = chain.out(chain.mapper, "status")[0]
     t0 = 1000.0
     for k in range(20):
