@@ -4,7 +4,7 @@ period (1, 2, 4, 10 ms: controller, mapper, ZMP corrector and MvnSource
 together) and the contact approximation (sap, lagged); baseline: the plant
 alone (the `stand` scenario: PD holding the start posture, the balance
 monitor and its loggers) in the same process. The controller's QP solver
-(the default against `daqp`, alternating runs). And where the time goes:
+(the default `daqp` against the exact `active_set`, alternating runs). And where the time goes:
 each teleop system's thread CPU time per tick inside the squat run, and a
 cProfile of it.
 
@@ -183,9 +183,11 @@ def run(quick: bool = False) -> dict:
             details["contact"][c] = _series(_scenario("squat", contact=c), sweep_s, repeats)
             details["contact"][f"stand_{c}"] = _series(_scenario("stand", contact=c), sweep_s,
                                                        repeats)
-        log(f"closed loop: squat, solver default vs daqp, {repeats} x {sim_s} s each")
         default_solver = _scenario("squat").controller.solver
-        runs = {default_solver: [], "daqp": []}
+        other = "active_set" if default_solver == "daqp" else "daqp"
+        log(f"closed loop: squat, solver {default_solver} (default) vs {other}, "
+            f"{repeats} x {sim_s} s each")
+        runs = {default_solver: [], other: []}
         for _ in range(repeats):  # alternating, so that drifts of the machine hit both
             for solver in runs:
                 runs[solver].append(rtf_run(_scenario("squat", solver=solver), sim_s))

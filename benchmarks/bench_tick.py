@@ -92,9 +92,11 @@ def run(quick: bool = False) -> dict:
             log(f"tick: DifferentialIkController, {name} stack, {ticks} ticks")
             details["ik"][name] = bench_controller.run_ours(load_controller_config().solver,
                                                             ticks, stack=stack)
-        if load_controller_config().solver != "daqp":
-            log(f"tick: DifferentialIkController, shipped stack, solver daqp, {ticks} ticks")
-            details["ik_daqp"] = bench_controller.run_ours("daqp", ticks)
+        default_solver = load_controller_config().solver
+        other = "active_set" if default_solver == "daqp" else "daqp"
+        log(f"tick: DifferentialIkController, shipped stack, solver {other}, {ticks} ticks")
+        details["ik_other"] = bench_controller.run_ours(other, ticks)
+        details["ik_other_solver"] = other
         details["pink"] = pink
     best = min(pink, key=lambda b: pink[b]["tick_ms"]["median"]) if pink else None
     details["pink_best_backend"] = best
@@ -128,9 +130,10 @@ def run(quick: bool = False) -> dict:
                        miss=None if r is None or r <= 1.0 else f"{r:.2f}x pink[{best}]")
             row["ratios_all_backends"] = {b: ratio(ours, p["tick_ms"]) for b, p in pink.items()}
         rows.append(row)
-    if "ik_daqp" in details:
-        d, ours = details["ik_daqp"]["tick_ms"], details["ik"]["shipped"]["tick_ms"]
-        row = dict(group="1 controller tick", figure="  IK tick, shipped stack, solver daqp",
+    if "ik_other" in details:
+        d, ours = details["ik_other"]["tick_ms"], details["ik"]["shipped"]["tick_ms"]
+        row = dict(group="1 controller tick",
+                   figure=f"  IK tick, shipped stack, solver {details['ik_other_solver']}",
                    unit="ms", **_dist(d), baseline=f"default {ours['median']:.3f} ms",
                    ratio=ratio(d, ours))
         if best:

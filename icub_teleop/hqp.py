@@ -380,7 +380,21 @@ def solve_box_eq_qp(H: np.ndarray, g: np.ndarray, C: Optional[np.ndarray],
        have the right sign (within `dual_tol` relative to the gradient),
        else the worst bound is released; a blocked step adds the blocking
        bound. It terminates (finitely many faces, the cost decreases), so
-       the answer is the exact optimum up to rounding."""
+       the answer is the exact optimum up to rounding.
+    3. If a guessed start fails (a stale guess can lead to a singular face),
+       the whole method runs once more from x0 without the guess."""
+    res = _solve_box_eq_qp(H, g, C, d, lower, upper, x0, guess, max_iterations,
+                           max_guess_updates, rank_tol, dual_tol, trace)
+    if res.success or guess is None:
+        return res
+    cold = _solve_box_eq_qp(H, g, C, d, lower, upper, x0, None, max_iterations,
+                            max_guess_updates, rank_tol, dual_tol, trace)
+    cold.iterations += res.iterations
+    return cold
+
+
+def _solve_box_eq_qp(H, g, C, d, lower, upper, x0, guess, max_iterations, max_guess_updates,
+                     rank_tol, dual_tol, trace) -> BoxQpResult:
     fin_lo, fin_hi = np.isfinite(lower), np.isfinite(upper)
     fixed = fin_lo & fin_hi & (lower >= upper)
     faces = _Faces(H, g, C if (C is not None and C.shape[0]) else None, d, x0, rank_tol)
@@ -452,6 +466,8 @@ def solve_box_eq_qp(H: np.ndarray, g: np.ndarray, C: Optional[np.ndarray],
         while ratio[j] < 1.0 and faces.C is not None and not _keeps_rank(faces, at_lo | at_hi, j):
             # j is determined by the equalities and the working set: its p_j
             # is rounding; adding it would make the working set dependent
+            # (on a near-degenerate face it may not be: the final check
+            # below reports that as a failure)
             ratio[j] = np.inf
             p[j] = 0.0
             j = int(np.argmin(ratio))
@@ -474,7 +490,13 @@ def solve_box_eq_qp(H: np.ndarray, g: np.ndarray, C: Optional[np.ndarray],
             trace.append(("face", int(j), 0.5 * x @ H @ x + g @ x, lam.copy(),
                           np.flatnonzero(working)))
         if j < 0:
-            return BoxQpResult(np.clip(x, lower, upper), True, it, at_lo, at_hi)
+            xc = np.clip(x, lower, upper)
+            if faces.C is not None and (np.abs(faces.C @ xc - d).max()
+                                        > 1e-9 * (1.0 + np.abs(d).max())):
+                # a bound skipped as dependent above was not (a near-degenerate
+                # face): x left the box, and inside it the equalities fail
+                break
+            return BoxQpResult(xc, True, it, at_lo, at_hi)
         at_lo[j] = False
         at_hi[j] = False
     return BoxQpResult(x, False, it, at_lo, at_hi)
@@ -623,7 +645,7 @@ class HierarchicalQp:
         # active set (every tick); eps 1e-7 meets the tests' tolerances
         opts.SetOption(OsqpSolver().solver_id(), "polishing", 0)
         opts.SetOption(OsqpSolver().solver_id(), "verbose", 0)
-        mp_solver = "clarabel" if solver == "active_set" else solver
+        mp_solver = "clarabel" if solver in ("active_set", "daqp") else solver
         self._daqp = [_DaqpLevel(self.n, int(self.row_start[k])) for k in range(len(self.levels))]
         self._mp = [_MpLevel(self.n, self.bounded, int(self.row_start[k]), mp_solver, opts)
                     for k in range(len(self.levels))]
@@ -680,19 +702,7 @@ class HierarchicalQp:
         lo_all, hi_all = self._lower, self._upper
         lo_all[self.bounded] = lower
         hi_all[self.bounded] = upper
-        if self.solver == "daqp":
-            x, ok, fallback, iters, level_ms = self._cascade(lower, upper, "daqp")
-            if fallback.any():
-                # DAQP reports degenerate levels (more active bounds plus
-                # equalities than variables, e.g. the legs at their limits
-                # under the feet rows) infeasible: the whole tick again with
-                # the exact active set, from level 1, as solver="active_set"
-                # would (its levels' answers depend on the levels above)
-                x, ok, fb, iters, ms = self._cascade(lower, upper, "active_set")
-                fallback |= fb
-                level_ms += ms
-        else:
-            x, ok, fallback, iters, level_ms = self._cascade(lower, upper, self.solver)
+        x, ok, fallback, iters, level_ms = self._cascade(lower, upper, self.solver)
         if ok.all():
             self._warm = x
         L = self.num_levels
@@ -700,9 +710,9 @@ class HierarchicalQp:
         return HqpResult(x, ok, residual, iters, fallback, jac_ms, level_ms)
 
     def _cascade(self, lower: np.ndarray, upper: np.ndarray, solver: str):
-        """Levels 1..L with `solver` ("daqp": stops at the first level DAQP
-        does not solve, marked in fallback; "active_set": Clarabel for a
-        level it does not finish; the MP solvers). Returns (x, ok, fallback,
+        """Levels 1..L with `solver`; a level it does not solve goes on to the
+        next solver of the chain daqp -> active_set -> the MP solver
+        (Clarabel), marked in fallback. Returns (x, ok, fallback,
         iterations, level_ms)."""
         L = self.num_levels
         ok = np.zeros(L, dtype=bool)
@@ -720,29 +730,31 @@ class HierarchicalQp:
             g = -2.0 * (Aw.T @ (sw[r0:r1] * b[r0:r1]))
             C = A[:r0] if k else None
             d = C @ x if k else None
+            xk, good = None, False
             if solver == "daqp":
                 xk, iters[k] = self._daqp[k].solve(H, g, C, d, lo_all, hi_all)
                 good = self._valid(xk, C, d, lower, upper, 1e-9, 1e-8)
-                level_ms[k] = (time.perf_counter() - tk) * 1e3
                 if not good:
+                    # DAQP reports some degenerate levels (more active bounds
+                    # plus equalities than variables: the legs at their
+                    # limits under the feet rows) infeasible: this level with
+                    # the exact active set, from the level above's optimum
                     fallback[k] = True
-                    break
-            else:
-                xk, good = None, False
-                if solver == "active_set":
-                    res = solve_box_eq_qp(H, g, C, d, lo_all, hi_all, x, guess=self._guess[k])
-                    self._guess[k] = (res.at_lower, res.at_upper) if res.success else None
-                    iters[k] = res.iterations
-                    if res.success and self._valid(res.x, C, d, lower, upper, 1e-9, 1e-8):
-                        xk, good = res.x, True
-                    else:
-                        fallback[k] = True
-                if not good:
-                    xk, good = self._mp[k].solve(H, g, C, d, lower, upper, self._warm_levels[k])
-                    good = good and self._valid(xk, C, d, lower, upper, 1e-5, 1e-5)
-                level_ms[k] = (time.perf_counter() - tk) * 1e3
-                if not good:
-                    break
+            if not good and solver in ("daqp", "active_set"):
+                res = solve_box_eq_qp(H, g, C, d, lo_all, hi_all, x,
+                                      guess=self._guess[k] if solver == "active_set" else None)
+                self._guess[k] = (res.at_lower, res.at_upper) if res.success else None
+                iters[k] += res.iterations
+                if res.success and self._valid(res.x, C, d, lower, upper, 1e-9, 1e-8):
+                    xk, good = res.x, True
+                else:
+                    fallback[k] = True
+            if not good:
+                xk, good = self._mp[k].solve(H, g, C, d, lower, upper, self._warm_levels[k])
+                good = good and self._valid(xk, C, d, lower, upper, 1e-5, 1e-5)
+            level_ms[k] = (time.perf_counter() - tk) * 1e3
+            if not good:
+                break
             ok[k] = True
             x = np.clip(xk, lo_all, hi_all)  # MP solvers: exactly inside the box
             self._warm_levels[k] = x

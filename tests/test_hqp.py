@@ -223,6 +223,44 @@ def test_solvers_agree_on_the_papers_stack(kin, solver):
         assert np.all(b.v[6:] >= lo - 1e-12) and np.all(b.v[6:] <= hi + 1e-12)
 
 
+def test_daqp_degenerate_levels_fall_back_to_the_exact_active_set(kin):
+    """Leg joints pinned at their limits under the feet rows make levels with
+    more active bounds plus equalities than variables, which DAQP reports
+    infeasible: the level is then solved by the exact active set from the
+    level above's optimum, so every tick succeeds with the exact answer.
+    (With all twelve pinned, levels 2+ become ill-posed: their feasible set
+    jumps with 1e-15 changes of the level above's optimum, and the solvers'
+    answers differ by more than rounding; that case is left out.)"""
+    rng = np.random.default_rng(3)
+    icub = kin.icub
+    tasks = paper_tasks(kin)
+    stack = "(lFoot + rFoot + head) / com / (base + torso + lArm + rArm)"
+    exact = HierarchicalQp.from_stack(stack, tasks, 38, np.arange(6, 38), solver="active_set")
+    daqp = HierarchicalQp.from_stack(stack, tasks, 38, np.arange(6, 38), solver="daqp")
+    limits = JointLimits.from_model(icub, 0.05)
+    legs = np.r_[icub.group_indices("left_leg"), icub.group_indices("right_leg")]
+    q0 = start(kin)
+    for t in ("lFoot", "rFoot"):
+        tasks[t].hold_current(kin)
+    fell_back = 0
+    for _ in range(10):
+        q = q0.copy()
+        qj = rng.uniform(icub.q_lower, icub.q_upper)
+        pin = legs[rng.random(legs.size) < 0.7]  # all 12 make levels 2+ ill-posed
+        qj[pin] = np.where(rng.random(pin.size) < 0.5, icub.q_lower[pin], icub.q_upper[pin])
+        q[kin.joint_q_index] = qj
+        kin.set_positions(q)
+        random_references(tasks, kin, rng)
+        lo, hi = limits.velocity_bounds(kin.joint_positions(), DT)
+        a = exact.solve(kin, lo, hi)
+        b = daqp.solve(kin, lo, hi)
+        assert a.success and b.success
+        fell_back += bool(b.fallback.any())
+        np.testing.assert_allclose(b.v, a.v, atol=2e-4 * (1 + np.abs(a.v).max()))
+        assert np.all(b.v[6:] >= lo - 1e-12) and np.all(b.v[6:] <= hi + 1e-12)
+    assert fell_back >= 5  # the degenerate path is what this test exercises
+
+
 def _residuals(kin, levels, lo, hi, solver):
     hqp = HierarchicalQp(levels, 38, np.arange(6, 38), solver=solver)
     r = hqp.solve(kin, lo, hi)
