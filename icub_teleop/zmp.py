@@ -67,11 +67,15 @@ Formulation choices (see ZmpCorrectorConfig for the switches):
   ~1e-18 m and a saturated ZMP lies on the boundary. Should the solver's point
   be too loose to tell the active set, the same problem is solved exactly by
   enumerating the active sets (:func:`solve_qp2_exact`); a solver failure
-  (status not success) is a failed solve. The default solver, Clarabel
-  (interior point), was chosen by measurement (benchmarks/bench_zmp.py):
+  (status not success) is a failed solve. Among Drake's solvers Clarabel
+  (interior point) was chosen by measurement (benchmarks/bench_zmp.py):
   OSQP is ~20 µs faster per tick but hits its iteration limit when the
   capture constraint leaves a sliver of feasible ZMPs (seen with a varying
   CoM height), which would make the corrector hold; Clarabel never failed.
+  The default, ``daqp``, solves the same program's rows (the arrays written
+  into its bindings that tick) with DAQP (dual active set, C), then polishes
+  the same way: for a 2-variable QP, MathematicalProgram.Solve's own
+  overhead is most of Clarabel's time (bench_zmp.py has both).
 """
 
 import enum
@@ -82,6 +86,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Union
 
+import daqp
 import numpy as np
 from pydrake.solvers import (
     ClarabelSolver,
@@ -137,6 +142,7 @@ class RegularisationTarget(str, enum.Enum):
 
 
 SOLVERS = {
+    "daqp": None,  # the program's rows solved by DAQP (see the module docstring)
     "osqp": OsqpSolver,
     "clarabel": ClarabelSolver,
     "scs": ScsSolver,
@@ -204,7 +210,7 @@ class ZmpCorrectorConfig:
     period_s: float = 0.004
     gravity_mps2: float = 9.81
     min_com_height_m: float = 0.1
-    solver: str = "clarabel"
+    solver: str = "daqp"
     solver_options: dict[str, Union[int, float, str]] = field(default_factory=dict)
     max_polygon_edges: int = 16
 
@@ -446,16 +452,23 @@ class ZmpQp:
         self._lb = np.full(rows, -np.inf)
         self.constraint = self.prog.AddLinearConstraint(self._G, self._lb, self._h, self.p)
         self.constraint.evaluator().set_description("support polygon (shrunk) and capture point")
-        self.solver = SOLVERS[solver]()
-        if not self.solver.available() or not self.solver.enabled():
-            raise ValueError(f"ZMP QP solver {solver!r} is not available in this Drake build")
         self.options = SolverOptions()
-        sid = self.solver.solver_id()
-        if solver == "osqp":
-            self.options.SetOption(sid, "verbose", 0)
-            self.options.SetOption(sid, "polishing", 0)  # we polish exactly; its message ignores verbose
-        for key, value in (solver_options or {}).items():
-            self.options.SetOption(sid, key, value)
+        self._daqp_options: dict = {}
+        if SOLVERS[solver] is None:  # daqp
+            self.solver = None
+            self._daqp_options = dict(solver_options or {})
+            self._daqp_lower = np.full(rows, -1e30)  # DAQP_INF: no lower bound
+            self._daqp_sense = np.zeros(rows, dtype=np.int32)
+        else:
+            self.solver = SOLVERS[solver]()
+            if not self.solver.available() or not self.solver.enabled():
+                raise ValueError(f"ZMP QP solver {solver!r} is not available in this Drake build")
+            sid = self.solver.solver_id()
+            if solver == "osqp":
+                self.options.SetOption(sid, "verbose", 0)
+                self.options.SetOption(sid, "polishing", 0)  # we polish exactly; its message ignores verbose
+            for key, value in (solver_options or {}).items():
+                self.options.SetOption(sid, key, value)
         self.num_solves = 0
         # a feasible unconstrained minimiser is returned without the solver
         # (the polish would return exactly it); False: always run the solver
@@ -496,12 +509,23 @@ class ZmpQp:
             h[M:M + Kc] = b_cap
         self.cost.evaluator().UpdateCoefficients(Q, q, 0.0, True)
         self.constraint.evaluator().UpdateCoefficients(G, self._lb, h)
-        result = self.solver.Solve(self.prog, None, self.options)
-        status = result.get_solution_result().name
         nan2 = np.full(2, np.nan)
-        if not result.is_success():
-            return ZmpQpSolution(False, nan2, False, False, status, False)
-        x0 = np.asarray(result.GetSolution(self.p), dtype=float)
+        if self.solver is None:
+            # the rows in use of the same program; exit flag 1: optimal
+            n = Gr.shape[0]
+            x0, _, flag, _ = daqp.solve(np.asarray(Q, dtype=float), np.asarray(q, dtype=float),
+                                        Gr, hr, self._daqp_lower[:n], self._daqp_sense[:n],
+                                        **self._daqp_options)
+            status = "daqp" if flag == 1 else f"daqp(exit flag {flag})"
+            if flag != 1:
+                return ZmpQpSolution(False, nan2, False, False, status, False)
+            x0 = np.asarray(x0, dtype=float)
+        else:
+            result = self.solver.Solve(self.prog, None, self.options)
+            status = result.get_solution_result().name
+            if not result.is_success():
+                return ZmpQpSolution(False, nan2, False, False, status, False)
+            x0 = np.asarray(result.GetSolution(self.p), dtype=float)
         if not np.all(np.isfinite(x0)):
             return ZmpQpSolution(False, nan2, False, False, status + "(non-finite)", False)
         # The (up to 6) rows within 1 mm of binding, or 10× the solver's worst

@@ -23,15 +23,20 @@ from robustness_helpers import (check_live_run, expected_stream, live_run, opera
 
 pytestmark = pytest.mark.slow
 LIMIT = SafetyConfig().max_velocity_step_rad_s
-DROPOUT = "dropout=0.5@0.75"  # 0.5 s of the operator's motion, while the arms rise
+# 0.5 s of the operator's motion while the arms rise fast (0.55 rad/s at its
+# start): without the rate ramp the step there is about 0.3 (the stream's
+# speed) x 0.55 = 0.17 rad/s at real time, more when the simulation lags
+# (its clock ratio grows), so above the 0.1 limit whatever the machine's
+# pace (at 0.75 s, 0.29 rad/s, the step sat at the limit: 0.088 to 0.109)
+DROPOUT = "dropout=0.5@1.0"
 
 
 @pytest.mark.parametrize("smooth", [True, False])
 def test_a_dropout_holds_then_blends_back_in_without_a_velocity_step(tmp_path, smooth):
-    path, motion = operator_file(tmp_path, length_s=1.5)  # up to 1.1 rad/s at its end
+    path, motion = operator_file(tmp_path, length_s=2.0)  # up to 1.4 rad/s at its end
     extra = {} if smooth else {"rate_decay_s": 0.0, "blend_s": 0.0}
     r = live_run(tmp_path, [[str(path), "--speed", "0.3", "--fault", DROPOUT]],
-                 duration_s=6.0, retargeting=extra)
+                 duration_s=8.0, retargeting=extra)
     sent = check_live_run(r, motion, DROPOUT)
     assert sent["samples in dropouts"] == 120 and r.receiver_stats.lost == 120
     events = r.summary["command"]["input_events"]

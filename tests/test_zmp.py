@@ -51,7 +51,7 @@ from zmp_test_helpers import (
     synthetic_reference,
 )
 
-QP_SOLVERS = ["osqp", "clarabel", "scs"]
+QP_SOLVERS = ["daqp", "osqp", "clarabel", "scs"]
 TOL = 1e-9
 BOUNDARY_TOL = 1e-9
 
