@@ -3,7 +3,7 @@
 Records the QP of every tick of a few CoM references (balanced sway,
 exaggerated hip roll, fall back past the heels) on iCub-sized double support
 with the feet rotated 20° (capture constraint on), then replays the same
-problems, in this one process, through ZmpQp with each Drake solver
+problems, in this one process, through ZmpQp with DAQP and each Drake solver
 (UpdateCoefficients + Solve + exact polish) and through the closed-form
 enumeration oracle. Prints the per-tick time distribution (p10, median,
 p90, max) [µs], the disagreement with the oracle [m] and the failures, and
@@ -97,7 +97,8 @@ def main() -> None:
           f"{cfg.max_polygon_edges * 2} constraint rows, polygon {_polygon().num_edges} edges; "
           f"times per tick [us]")
 
-    names = [n for n in SOLVERS if SOLVERS[n]().available() and SOLVERS[n]().enabled()]
+    names = [n for n in SOLVERS if SOLVERS[n] is None  # daqp: not a Drake solver
+             or (SOLVERS[n]().available() and SOLVERS[n]().enabled())]
     for name in names:
         qp = ZmpQp(name, cfg.max_polygon_edges, skip_unconstrained=False)  # the solver, every tick
         times, err, fails, unpolished = [], 0.0, 0, 0
