@@ -157,7 +157,10 @@ def test_box_polygon_solution_is_the_per_axis_clamp(solver, box, w, target):
     clamp = np.clip(t, [cx - lx / 2, cy - ly / 2], [cx + lx / 2, cy + ly / 2])
     assert sol.ok
     np.testing.assert_allclose(sol.p_WZmp, clamp, atol=1e-12)
-    inside = np.all(clamp == t)
+    # active: the target outside the polygon's own rows by more than the
+    # QP's feasibility tolerance, 1e-12 m (the clamp's box edges, computed
+    # here as cx -+ lx / 2, can differ from those rows by rounding)
+    inside = np.all(poly.A @ t <= poly.b + 1e-12)
     assert sol.zmp_active == (not inside)
 
 
