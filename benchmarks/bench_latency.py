@@ -9,7 +9,9 @@ resolution: +-0.5 ms on both latencies, not on their difference). In the
 simulation process: the MvnReceiver's arrival time of each sample (polled
 every simulator step), the mapper update that mapped it (RetargetingMapper),
 and the wall time at the end of the controller tick of the same instant
-(DifferentialIkController), which is the first command computed from it.
+(DifferentialIkController), which is the first command computed from it
+(the mapper's unrestricted update at t is applied before the controller's
+discrete update at t reads it).
   end to end  = controller tick end - sender clock
   UDP receive = arrival - sender clock                      (the baseline)
   in process  = controller tick end - arrival               (exact)
@@ -81,7 +83,10 @@ def live_run(run_s: float, warmup_s: float, latch_lead_s: float | None = None,
     tick_end: dict[float, float] = {}  # controller tick time -> wall (time.time) at its end
 
     def on_map(self, context, state):
-        s = self.state(context)
+        # the state this update wrote (the context still holds the previous
+        # tick's until the simulator applies it: reading it there matched
+        # each mapper tick with the sample of the tick before, +1 period)
+        s = state.get_abstract_state(self._state_index).get_value()
         if s.last_key is not None and s.frames_mapped != getattr(self, "_bench_n", -1):
             mapped[context.get_time()] = int(s.last_key[1])
         self._bench_n = s.frames_mapped
