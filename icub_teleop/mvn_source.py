@@ -69,6 +69,11 @@ class MvnSourceConfig:
       at most this old instead of up to a period old (the latch at the tick
       itself is only seen by the mapper's next tick: +1 period of latency);
       0: on the multiples. Replay always latches on them.
+    receiver_drain: how the receiver this source makes (live) drains its
+      socket: "reader" (at each latch, in the simulation's thread; default:
+      no thread woken per datagram taking the GIL from the simulation) or
+      "thread" (a receiver thread decodes each datagram as it comes); see
+      icub_teleop.motion.udp.
     """
 
     mode: str = "replay"
@@ -78,6 +83,7 @@ class MvnSourceConfig:
     port: int = DEFAULT_PORT
     character_id: Optional[int] = None
     latch_lead_s: float = 0.0005
+    receiver_drain: str = "reader"
 
     def validate(self) -> None:
         if self.mode not in MODES:
@@ -89,6 +95,9 @@ class MvnSourceConfig:
         if not (0.0 <= self.latch_lead_s < self.period_s):
             raise ValueError(f"MvnSourceConfig.latch_lead_s must be in [0, period_s), got "
                              f"{self.latch_lead_s}")
+        if self.receiver_drain not in ("reader", "thread"):
+            raise ValueError(f"MvnSourceConfig.receiver_drain must be 'reader' or 'thread', "
+                             f"got {self.receiver_drain!r}")
 
 
 @dataclass(frozen=True)
@@ -133,7 +142,8 @@ class MvnSource(LeafSystem):
         else:
             if receiver is None:
                 from icub_teleop.motion.udp import MvnReceiver
-                self._receiver = MvnReceiver(config.host, config.port, config.character_id)
+                self._receiver = MvnReceiver(config.host, config.port, config.character_id,
+                                             drain=config.receiver_drain)
                 self._owns_receiver = True
                 self._receiver.start()
         self._initial = _Latched(initial_frame, math.inf, -1, False,

@@ -1,11 +1,20 @@
 """MVN network stream over UDP: a receiver thread and a sender.
 
-- `MvnReceiver`: listens on a UDP port in a background thread and always
-  holds the latest complete sample (a `StreamSample`: the HumanFrame plus its
-  arrival time on time.monotonic()) and the recent ones, numbered in arrival
-  order (`samples_after`: every sample, none skipped, for a reader slower
-  than the stream). Every datagram goes through `handle_datagram`, which
-  never raises: problems are counted in `stats`.
+- `MvnReceiver`: listens on a UDP port and always holds the latest complete
+  sample (a `StreamSample`: the HumanFrame plus its arrival time on
+  time.monotonic()) and the recent ones, numbered in arrival order
+  (`samples_after`: every sample, none skipped, for a reader slower than the
+  stream). Every datagram goes through `handle_datagram`, which never
+  raises: problems are counted in `stats`. Two ways to drain the socket:
+  `drain="thread"`, a thread blocked on it decodes each datagram as it
+  comes; `drain="reader"`, the reader's own calls (`poll`, `latest`,
+  `samples_after`) decode what is queued, and a watchdog thread drains only
+  when no reader came for `idle_drain_s`. A thread woken per datagram
+  (~1000/s for an MVN stream: four messages per sample) takes the GIL from
+  the simulation that often, which costs it ~10 % of its speed; the reader
+  mode gives the simulation its core back. Arrival times are the kernel's
+  receive time stamps (SO_TIMESTAMPNS, Linux) where available, so a sample
+  decoded later still has the age it had when it arrived.
 - `MvnSender`: sends a HumanMotion as an MVN network streamer would, at its
   real rate (speed factor, loop), through an optional datagram hook (fault
   injection, icub_teleop.motion.faults).
@@ -15,7 +24,11 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
+import math
 import socket
+import struct
+import sys
 import threading
 import time
 from collections import deque
@@ -28,6 +41,11 @@ from .protocol import (DEFAULT_MAX_PAYLOAD, DEFAULT_MESSAGE_TYPES, DEFAULT_PORT,
                        clock_time_of_day, encode_sample)
 
 _MAX_DATAGRAM = 65535
+DRAIN_MODES = ("thread", "reader")
+# Linux: SO_TIMESTAMPNS (asm-generic/socket.h; not in Python's socket
+# module): each datagram carries its kernel receive time (struct timespec)
+_SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct("qq")
 
 
 class DatagramHook(Protocol):
@@ -48,6 +66,8 @@ class MvnReceiver:
     poll_s: socket timeout [s]: how promptly `stop()` returns.
     recent: how many samples `samples_after` can return (older ones are
       counted in `recent_overflow` when a reader falls that far behind).
+    drain: "thread" or "reader" (see the module docstring); idle_drain_s:
+      in reader mode, the watchdog drains when no reader came for this [s].
     The socket is bound in the constructor (errors surface there); the
     thread runs between `start()` and `stop()`, or inside a `with` block.
     """
@@ -56,7 +76,14 @@ class MvnReceiver:
                  character_id: Optional[int] = None, *,
                  required_types: Iterable[int] = REQUIRED_FOR_FRAME,
                  history: int = 0, poll_s: float = 0.05,
-                 receive_buffer_bytes: int = 4 * 1024 * 1024, recent: int = 1024):
+                 receive_buffer_bytes: int = 4 * 1024 * 1024, recent: int = 1024,
+                 drain: str = "thread", idle_drain_s: float = 0.02):
+        if drain not in DRAIN_MODES:
+            raise ValueError(f"drain must be one of {DRAIN_MODES}, got {drain!r}")
+        self.drain = drain
+        self.idle_drain_s = float(idle_drain_s)
+        self._drain_lock = threading.Lock()  # one drainer at a time, in order
+        self._last_drain = -math.inf
         self._decoder = StreamDecoder(character_id, required_types)
         self._lock = threading.Condition()
         self._latest: Optional[StreamSample] = None
@@ -75,6 +102,13 @@ class MvnReceiver:
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, receive_buffer_bytes)
             except OSError:
                 pass  # the system's maximum applies
+            self._kernel_stamps = False
+            if sys.platform.startswith("linux"):
+                try:
+                    sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+                    self._kernel_stamps = True
+                except OSError:
+                    pass
             sock.bind((host, port))
             sock.settimeout(poll_s)
         except OSError:
@@ -114,11 +148,30 @@ class MvnReceiver:
     def __exit__(self, *exc) -> None:
         self.stop()
 
+    def _receive(self, flags: int = 0) -> tuple[bytes, float]:
+        """One datagram and its arrival time [s, time.monotonic()]: the
+        kernel's time stamp when the socket has them, else now."""
+        if not self._kernel_stamps:
+            return self._sock.recv(_MAX_DATAGRAM, flags), time.monotonic()
+        data, ancillary, _, _ = self._sock.recvmsg(_MAX_DATAGRAM, 64, flags)
+        now = time.monotonic()
+        for level, kind, payload in ancillary:
+            if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and \
+                    len(payload) >= _TIMESPEC.size:
+                sec, nsec = _TIMESPEC.unpack_from(payload)
+                # realtime -> monotonic; never later than now (clock steps)
+                return data, min(now, sec + nsec * 1e-9 - (time.time() - now))
+        return data, now
+
     def _run(self) -> None:
-        sock = self._sock
+        if self.drain == "reader":
+            while not self._stop.wait(self.idle_drain_s):
+                if time.monotonic() - self._last_drain >= self.idle_drain_s:
+                    self._drain_queued()
+            return
         while not self._stop.is_set():
             try:
-                data = sock.recv(_MAX_DATAGRAM)
+                data, arrival = self._receive()
             except socket.timeout:
                 continue
             except OSError:
@@ -128,7 +181,41 @@ class MvnReceiver:
                     self.socket_errors += 1
                 self._stop.wait(0.01)
                 continue
-            self.handle_datagram(data, time.monotonic())
+            self.handle_datagram(data, arrival)
+
+    def _drain_queued(self) -> int:
+        """Decode every datagram queued on the socket (reader mode); returns
+        how many."""
+        n = 0
+        # never blocks: a drain under way (the watchdog's, or a reader's in
+        # another thread) delivers the same datagrams; waiting for it here
+        # could deadlock with a reader holding self._lock (wait_until)
+        if not self._drain_lock.acquire(blocking=False):
+            return 0
+        try:
+            self._last_drain = time.monotonic()
+            sock = self._sock
+            while sock is not None and not self._stop.is_set():
+                try:
+                    data, arrival = self._receive(socket.MSG_DONTWAIT)
+                except (BlockingIOError, InterruptedError, socket.timeout):
+                    break
+                except OSError:
+                    with self._lock:
+                        self.socket_errors += 1
+                    break
+                self.handle_datagram(data, arrival)
+                n += 1
+        finally:
+            self._drain_lock.release()
+        return n
+
+    def poll(self) -> int:
+        """Reader mode: decode what the socket holds now (0 in thread mode,
+        where the thread does it); returns the datagrams decoded."""
+        if self.drain != "reader" or self._thread is None:
+            return 0
+        return self._drain_queued()
 
     # -- data
     def handle_datagram(self, data: bytes,
@@ -153,16 +240,23 @@ class MvnReceiver:
         """The samples completed after sample number `sequence` (0: from the
         first), oldest first, and the newest number. Samples numbered past
         the `recent` buffer are gone (counted in recent_overflow)."""
+        self.poll()
         with self._lock:
             newest = self._sequence
             if newest <= sequence:
                 return [], newest
-            out = [s for k, s in self._recent if k > sequence]
+            # numbers are consecutive: the one after `sequence` sits at
+            # len - (newest - sequence) (no scan of the whole buffer, which
+            # cost ~0.16 ms per latch)
+            recent = self._recent
+            start = max(0, len(recent) - (newest - sequence))
+            out = [s for _, s in itertools.islice(recent, start, None)]
             self.recent_overflow += max(0, newest - sequence - len(out))
             return out, newest
 
     def latest(self) -> Optional[StreamSample]:
         """The newest complete sample (with its arrival time), or None."""
+        self.poll()
         with self._lock:
             return self._latest
 
