@@ -66,6 +66,37 @@ def test_whole_motion_arrives_once_in_order_equal_to_the_source(max_payload):
     assert all(s.clock_time_s is not None for s in samples)
 
 
+def test_reader_drain_decodes_on_the_readers_call_with_kernel_arrival_times():
+    """drain="reader": nothing is decoded until a reader asks (the watchdog
+    set far off here); then every datagram, in order, each sample with the
+    kernel's arrival time (Linux), which precedes the late read; with the
+    watchdog at its default the samples arrive with no reader at all."""
+    motion = random_motion(n=30, rate_hz=60.0, seed=8)
+    with MvnReceiver(port=0, history=100, drain="reader", idle_drain_s=60.0) as rx:
+        with MvnSender("127.0.0.1", rx.port) as tx:
+            tx.stream(motion, speed=4.0)
+        sent_at = time.monotonic()
+        time.sleep(0.2)
+        assert rx.stats.datagrams == 0  # queued on the socket, not decoded
+        t_read = time.monotonic()
+        newest = rx.latest()
+        assert rx.stats.datagrams == tx.stats.datagrams
+        assert newest is not None and newest.sample_counter == motion.num_samples - 1
+        samples, newest_number = rx.samples_after(0)
+        check_every_sample(motion, samples)
+        later, _ = rx.samples_after(10)  # numbered from 1: counters 10..
+        assert [s.sample_counter for s in later] == list(range(10, motion.num_samples))
+        assert rx.samples_after(newest_number) == ([], newest_number)
+        if sys.platform.startswith("linux"):  # SO_TIMESTAMPNS
+            assert all(s.arrival_time <= sent_at + 1e-3 for s in samples)
+            assert all(s.arrival_time < t_read - 0.1 for s in samples)
+    with MvnReceiver(port=0, drain="reader") as rx, MvnSender("127.0.0.1", rx.port) as tx:
+        tx.stream(motion, speed=4.0)
+        assert rx.wait_for_samples(motion.num_samples, WAIT_S)  # the watchdog drained
+    with pytest.raises(ValueError, match="drain"):
+        MvnReceiver(port=0, drain="sometimes")
+
+
 def test_receiver_latest_and_arrival_time():
     motion = random_motion(n=20, rate_hz=50.0, seed=5)
     with MvnReceiver(port=0) as rx:
