@@ -18,6 +18,7 @@ from icub_teleop.polygon import (
     centroid,
     contains,
     convex_hull,
+    project,
     rect_polygon,
     shrink,
     signed_distance,
@@ -192,10 +193,11 @@ def test_general_polygon_solution_matches_enumeration_and_scipy(solver, points, 
                                  "jac": lambda x: -poly.A}], method="SLSQP",
                    options={"ftol": 1e-14, "maxiter": 500})
     f = lambda x: 0.5 * x @ Q @ x + q @ x  # noqa: E731
-    # (SLSQP may stop slightly outside; allow its first-order gain from that)
-    viol = max(0.0, float(np.max(poly.A @ res.x - poly.b)))
-    slack = 1e-9 * (1 + abs(f(res.x))) + 2 * np.linalg.norm(Q @ res.x + q) * viol
-    assert f(sol.p_WZmp) <= f(res.x) + slack
+    # SLSQP may stop slightly outside (at an acute vertex the cost it gains
+    # there can exceed any first-order allowance): its point brought onto the
+    # polygon is feasible, so the optimum costs no more than that
+    x_nlp = project(poly, res.x)
+    assert f(sol.p_WZmp) <= f(x_nlp) + 1e-12 * (1 + abs(f(x_nlp)))
     assert signed_distance(poly, sol.p_WZmp) >= -1e-12
 
 
@@ -370,10 +372,15 @@ def _check_corrected(cfg, D, poly, h, out, expect_correction=True, strict_captur
     assert all(o.solve_ok for o in out)
     # every ZMP solution inside the ZMP polygon...
     assert np.all(signed_distance(P, Z) >= -1e-12)
-    # ...and it is the LIPM ZMP of the corrected trajectory itself
+    # ...and it is the LIPM ZMP of the corrected trajectory itself, except on
+    # a tick that starts with a capture reset (the velocity is set back onto
+    # the capture polygon, by design and counted: the positions' second
+    # difference there is not that tick's ZMP; Hypothesis found one with a
+    # swinging CoM height)
     Zc = corrected_zmp(C, D[0], h)
-    np.testing.assert_allclose(Zc, Z, atol=1e-9)
-    assert np.all(signed_distance(P, Zc) >= -BOUNDARY_TOL)
+    resets = np.diff([0] + [o.capture_reset_count for o in out]) > 0
+    np.testing.assert_allclose(Zc[~resets], Z[~resets], atol=1e-9)
+    assert np.all(signed_distance(P, Zc[~resets]) >= -BOUNDARY_TOL)
     # where the output differs from what the desired asked for, a constraint
     # is tight: the ZMP on the polygon's edge, or the next capture point on
     # the capture polygon's edge
