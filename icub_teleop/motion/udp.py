@@ -110,7 +110,9 @@ class MvnReceiver:
                 except OSError:
                     pass
             sock.bind((host, port))
-            sock.settimeout(poll_s)
+            # reader mode: non-blocking (with a timeout Python waits for
+            # data up to it before every recv, MSG_DONTWAIT or not)
+            sock.settimeout(poll_s if drain == "thread" else 0.0)
         except OSError:
             sock.close()
             raise
