@@ -211,16 +211,23 @@ def test_solvers_agree_on_the_papers_stack(kin, solver):
     for _ in range(8):
         q = q0.copy()
         q[kin.joint_q_index] = rng.uniform(kin.icub.q_lower, kin.icub.q_upper)
-        kin.set_positions(q)
-        random_references(tasks, kin, rng)
-        lo, hi = limits.velocity_bounds(kin.joint_positions(), DT)
-        a = exact.solve(kin, lo, hi)
-        b = other.solve(kin, lo, hi)
-        assert a.success and b.success
+        a, b, lo, hi = _solve_both(exact, other, kin, tasks, q, limits, rng)
         assert np.any(np.isclose(a.v[6:], lo) | np.isclose(a.v[6:], hi))  # bounds active
-        np.testing.assert_allclose(b.v, a.v, atol=2e-4 * (1 + np.abs(a.v).max()))
         np.testing.assert_allclose(b.residual, a.residual, rtol=1e-4, atol=1e-6)
-        assert np.all(b.v[6:] >= lo - 1e-12) and np.all(b.v[6:] <= hi + 1e-12)
+
+
+def _solve_both(exact, other, kin, tasks, q, limits, rng):
+    """Both cascades at configuration q with random references: both
+    succeed, agree, and the other one keeps the bounds. (a, b, lo, hi)."""
+    kin.set_positions(q)
+    random_references(tasks, kin, rng)
+    lo, hi = limits.velocity_bounds(kin.joint_positions(), DT)
+    a = exact.solve(kin, lo, hi)
+    b = other.solve(kin, lo, hi)
+    assert a.success and b.success
+    np.testing.assert_allclose(b.v, a.v, atol=2e-4 * (1 + np.abs(a.v).max()))
+    assert np.all(b.v[6:] >= lo - 1e-12) and np.all(b.v[6:] <= hi + 1e-12)
+    return a, b, lo, hi
 
 
 def test_daqp_degenerate_levels_fall_back_to_the_exact_active_set(kin):
@@ -249,15 +256,8 @@ def test_daqp_degenerate_levels_fall_back_to_the_exact_active_set(kin):
         pin = legs[rng.random(legs.size) < 0.7]  # all 12 make levels 2+ ill-posed
         qj[pin] = np.where(rng.random(pin.size) < 0.5, icub.q_lower[pin], icub.q_upper[pin])
         q[kin.joint_q_index] = qj
-        kin.set_positions(q)
-        random_references(tasks, kin, rng)
-        lo, hi = limits.velocity_bounds(kin.joint_positions(), DT)
-        a = exact.solve(kin, lo, hi)
-        b = daqp.solve(kin, lo, hi)
-        assert a.success and b.success
+        _, b, _, _ = _solve_both(exact, daqp, kin, tasks, q, limits, rng)
         fell_back += bool(b.fallback.any())
-        np.testing.assert_allclose(b.v, a.v, atol=2e-4 * (1 + np.abs(a.v).max()))
-        assert np.all(b.v[6:] >= lo - 1e-12) and np.all(b.v[6:] <= hi + 1e-12)
     assert fell_back >= 5  # the degenerate path is what this test exercises
 
 
