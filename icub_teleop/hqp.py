@@ -741,9 +741,11 @@ class HierarchicalQp:
                     # the exact active set, from the level above's optimum
                     fallback[k] = True
             if not good and solver in ("daqp", "active_set"):
+                warm = solver == "active_set"  # its own last working sets (daqp: none)
                 res = solve_box_eq_qp(H, g, C, d, lo_all, hi_all, x,
-                                      guess=self._guess[k] if solver == "active_set" else None)
-                self._guess[k] = (res.at_lower, res.at_upper) if res.success else None
+                                      guess=self._guess[k] if warm else None)
+                if warm:
+                    self._guess[k] = (res.at_lower, res.at_upper) if res.success else None
                 iters[k] += res.iterations
                 if res.success and self._valid(res.x, C, d, lower, upper, 1e-9, 1e-8):
                     xk, good = res.x, True

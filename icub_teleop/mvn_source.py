@@ -45,6 +45,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from icub_teleop.motion.model import HumanFrame, HumanMotion
 from icub_teleop.motion.protocol import DEFAULT_PORT
+from icub_teleop.motion.udp import DRAIN_MODES
 
 STATUS_SAMPLE_AGE = 0
 STATUS_FRESH = 1
@@ -95,8 +96,8 @@ class MvnSourceConfig:
         if not (0.0 <= self.latch_lead_s < self.period_s):
             raise ValueError(f"MvnSourceConfig.latch_lead_s must be in [0, period_s), got "
                              f"{self.latch_lead_s}")
-        if self.receiver_drain not in ("reader", "thread"):
-            raise ValueError(f"MvnSourceConfig.receiver_drain must be 'reader' or 'thread', "
+        if self.receiver_drain not in DRAIN_MODES:
+            raise ValueError(f"MvnSourceConfig.receiver_drain must be one of {DRAIN_MODES}, "
                              f"got {self.receiver_drain!r}")
 
 

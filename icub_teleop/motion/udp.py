@@ -1,4 +1,4 @@
-"""MVN network stream over UDP: a receiver thread and a sender.
+"""MVN network stream over UDP: a receiver and a sender.
 
 - `MvnReceiver`: listens on a UDP port and always holds the latest complete
   sample (a `StreamSample`: the HumanFrame plus its arrival time on
@@ -11,8 +11,9 @@
   `samples_after`) decode what is queued, and a watchdog thread drains only
   when no reader came for `idle_drain_s`. A thread woken per datagram
   (~1000/s for an MVN stream: four messages per sample) takes the GIL from
-  the simulation that often, which costs it ~10 % of its speed; the reader
-  mode gives the simulation its core back. Arrival times are the kernel's
+  the simulation that often, which cost it ~10 % of its speed (a one-off
+  A/B: the closed-loop squat beside a thread woken 1000 times a second);
+  the reader mode gives the simulation its core back. Arrival times are the kernel's
   receive time stamps (SO_TIMESTAMPNS, Linux) where available, so a sample
   decoded later still has the age it had when it arrived.
 - `MvnSender`: sends a HumanMotion as an MVN network streamer would, at its
@@ -248,8 +249,8 @@ class MvnReceiver:
             if newest <= sequence:
                 return [], newest
             # numbers are consecutive: the one after `sequence` sits at
-            # len - (newest - sequence) (no scan of the whole buffer, which
-            # cost ~0.16 ms per latch)
+            # len - (newest - sequence) (no scan of the whole buffer: ~0.16
+            # ms per latch in a cProfile of a live run)
             recent = self._recent
             start = max(0, len(recent) - (newest - sequence))
             out = [s for _, s in itertools.islice(recent, start, None)]
