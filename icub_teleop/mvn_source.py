@@ -45,7 +45,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from icub_teleop.motion.model import HumanFrame, HumanMotion
 from icub_teleop.motion.protocol import DEFAULT_PORT
-from icub_teleop.motion.udp import DRAIN_MODES
+from icub_teleop.motion.udp import DRAIN_MODES, MvnReceiver
 
 STATUS_SAMPLE_AGE = 0
 STATUS_FRESH = 1
@@ -142,7 +142,6 @@ class MvnSource(LeafSystem):
                 initial_frame = motion.frame(0)
         else:
             if receiver is None:
-                from icub_teleop.motion.udp import MvnReceiver
                 self._receiver = MvnReceiver(config.host, config.port, config.character_id,
                                              drain=config.receiver_drain)
                 self._owns_receiver = True

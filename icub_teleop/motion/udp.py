@@ -151,12 +151,12 @@ class MvnReceiver:
     def __exit__(self, *exc) -> None:
         self.stop()
 
-    def _receive(self, flags: int = 0) -> tuple[bytes, float]:
-        """One datagram and its arrival time [s, time.monotonic()]: the
-        kernel's time stamp when the socket has them, else now."""
+    def _receive(self, sock: socket.socket, flags: int = 0) -> tuple[bytes, float]:
+        """One datagram from sock and its arrival time [s, time.monotonic()]:
+        the kernel's time stamp when the socket has them, else now."""
         if not self._kernel_stamps:
-            return self._sock.recv(_MAX_DATAGRAM, flags), time.monotonic()
-        data, ancillary, _, _ = self._sock.recvmsg(_MAX_DATAGRAM, 64, flags)
+            return sock.recv(_MAX_DATAGRAM, flags), time.monotonic()
+        data, ancillary, _, _ = sock.recvmsg(_MAX_DATAGRAM, 64, flags)
         now = time.monotonic()
         for level, kind, payload in ancillary:
             if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and \
@@ -172,9 +172,10 @@ class MvnReceiver:
                 if time.monotonic() - self._last_drain >= self.idle_drain_s:
                     self._drain_queued()
             return
+        sock = self._sock
         while not self._stop.is_set():
             try:
-                data, arrival = self._receive()
+                data, arrival = self._receive(sock)
             except socket.timeout:
                 continue
             except OSError:
@@ -200,7 +201,7 @@ class MvnReceiver:
             sock = self._sock
             while sock is not None and not self._stop.is_set():
                 try:
-                    data, arrival = self._receive(socket.MSG_DONTWAIT)
+                    data, arrival = self._receive(sock, socket.MSG_DONTWAIT)
                 except (BlockingIOError, InterruptedError, socket.timeout):
                     break
                 except OSError:
