@@ -21,15 +21,25 @@ def _chromium():
     pytest.skip("no Chromium found (Debian: apt-get install chromium; .ci/run installs it)")
 
 
-def _screenshot(browser, html: Path, png: Path):
-    with tempfile.TemporaryDirectory() as profile:
-        subprocess.run(
-            [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-             "--no-first-run", "--disable-background-networking",
-             "--disable-component-update", "--disable-sync", f"--user-data-dir={profile}",
-             "--window-size=800,600", "--virtual-time-budget=10000",
-             f"--screenshot={png}", html.as_uri()],
-            check=True, capture_output=True, timeout=120)
+def _screenshot(browser, html: Path, png: Path, attempts: int = 2):
+    """Headless Chromium's screenshot of html. Chromium itself now and then
+    never exits (seen once in a full suite under load; the same page took
+    12 s alone): a hung browser is killed after 120 s and started once more
+    with a fresh profile; a second hang fails the test."""
+    for attempt in range(attempts):
+        with tempfile.TemporaryDirectory() as profile:
+            try:
+                subprocess.run(
+                    [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                     "--no-first-run", "--disable-background-networking",
+                     "--disable-component-update", "--disable-sync",
+                     f"--user-data-dir={profile}", "--window-size=800,600",
+                     "--virtual-time-budget=10000", f"--screenshot={png}", html.as_uri()],
+                    check=True, capture_output=True, timeout=120)
+                break
+            except subprocess.TimeoutExpired:
+                if attempt == attempts - 1:
+                    raise
     from PIL import Image
 
     return np.asarray(Image.open(png).convert("RGB"), dtype=float)
