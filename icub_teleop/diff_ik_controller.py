@@ -577,8 +577,9 @@ class DifferentialIkController(LeafSystem):
             v = res.v
             q_next = self.kin.integrate(q, v, self.dt)
             jq = self.kin.joint_q_index
-            q_cmd = np.clip(q_next[jq], self.icub.q_lower, self.icub.q_upper)
-            v_cmd = (np.clip(v[6:], -self.icub.v_limit, self.icub.v_limit)
+            # np.clip as minimum(maximum()), without its overhead
+            q_cmd = np.minimum(np.maximum(q_next[jq], self.icub.q_lower), self.icub.q_upper)
+            v_cmd = (np.minimum(np.maximum(v[6:], -self.icub.v_limit), self.icub.v_limit)
                      if self.config.velocity_feedforward else np.zeros(32))
             new_cmd = np.concatenate([q_cmd, v_cmd])
         else:

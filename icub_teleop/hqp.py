@@ -624,6 +624,10 @@ class HierarchicalQp:
         m = int(self.row_start[-1])
         self._A = np.zeros((m, self.n))
         self._b = np.zeros(m)
+        self._Aw = np.zeros((m, self.n))  # the rows times sqrt(weight), per tick
+        self._bw = np.zeros(m)
+        self._rows = [(int(self.row_start[k]), int(self.row_start[k + 1]))
+                      for k in range(len(self.levels))]
         self._sqrt_w = np.concatenate([np.full(t.dim, np.sqrt(t.weight * w))
                                        for lev in self.levels for t, w in lev])
         self._slices = []
@@ -720,20 +724,26 @@ class HierarchicalQp:
         iters = np.zeros(L, dtype=int)
         level_ms = np.zeros(L)
         lo_all, hi_all = self._lower, self._upper
-        x = np.clip(self._warm, lo_all, hi_all)  # feasible start of level 1
-        A, b, sw = self._A, self._b, self._sqrt_w
+        # np.clip(x, lo, hi) is minimum(maximum(x, lo), hi) (NaN kept), here
+        # without np.clip's Python-level overhead
+        x = np.minimum(np.maximum(self._warm, lo_all), hi_all)  # feasible start of level 1
+        A, sw = self._A, self._sqrt_w
+        Aw_all, bw_all = self._Aw, self._bw
+        np.multiply(sw[:, None], A, out=Aw_all)  # every level's weighted rows at once
+        np.multiply(sw, self._b, out=bw_all)
+        lo_9, hi_9 = lo_all - 1e-9, hi_all + 1e-9  # the box within 1e-9 (the checks below)
         for k in range(L):
             tk = time.perf_counter()
-            r0, r1 = self.row_start[k], self.row_start[k + 1]
-            Aw = sw[r0:r1, None] * A[r0:r1]
+            r0, r1 = self._rows[k]
+            Aw = Aw_all[r0:r1]
             H = 2.0 * (Aw.T @ Aw) + self._damp_eye
-            g = -2.0 * (Aw.T @ (sw[r0:r1] * b[r0:r1]))
+            g = -2.0 * (Aw.T @ bw_all[r0:r1])
             C = A[:r0] if k else None
             d = C @ x if k else None
             xk, good = None, False
             if solver == "daqp":
                 xk, iters[k] = self._daqp[k].solve(H, g, C, d, lo_all, hi_all)
-                good = self._valid(xk, C, d, lower, upper, 1e-9, 1e-8)
+                good = self._valid(xk, C, d, lo_9, hi_9, 1e-8)
                 if not good:
                     # DAQP reports some degenerate levels (more active bounds
                     # plus equalities than variables: the legs at their
@@ -747,36 +757,36 @@ class HierarchicalQp:
                 if warm:
                     self._guess[k] = (res.at_lower, res.at_upper) if res.success else None
                 iters[k] += res.iterations
-                if res.success and self._valid(res.x, C, d, lower, upper, 1e-9, 1e-8):
+                if res.success and self._valid(res.x, C, d, lo_9, hi_9, 1e-8):
                     xk, good = res.x, True
                 else:
                     fallback[k] = True
             if not good:
                 xk, good = self._mp[k].solve(H, g, C, d, lower, upper, self._warm_levels[k])
-                good = good and self._valid(xk, C, d, lower, upper, 1e-5, 1e-5)
+                good = good and self._valid(xk, C, d, lo_all - 1e-5, hi_all + 1e-5, 1e-5)
             level_ms[k] = (time.perf_counter() - tk) * 1e3
             if not good:
                 break
             ok[k] = True
-            x = np.clip(xk, lo_all, hi_all)  # MP solvers: exactly inside the box
+            x = np.minimum(np.maximum(xk, lo_all), hi_all)  # MP solvers: exactly inside the box
             self._warm_levels[k] = x
         return x, ok, fallback, iters, level_ms
 
-    def _valid(self, x, C, d, lower, upper, box_tol: float, eq_tol: float) -> bool:
-        """Finite, inside the box (within box_tol) and on the higher levels'
-        equalities (within eq_tol relative to |d|)."""
+    def _valid(self, x, C, d, lo_tol, hi_tol, eq_tol: float) -> bool:
+        """Finite, inside the box widened by a tolerance (lo_tol, hi_tol (n,):
+        the bounds minus / plus it, +-inf on the free variables) and on the
+        higher levels' equalities (within eq_tol relative to |d|)."""
         if x is None or not np.isfinite(x).all():
             return False
-        xb = x[self.bounded]
-        if (xb < lower - box_tol).any() or (xb > upper + box_tol).any():
+        if not ((x >= lo_tol) & (x <= hi_tol)).all():
             return False
         if C is not None and C.shape[0]:
-            if np.abs(C @ x - d).max() > eq_tol * (1.0 + np.abs(d).max()):
+            if float(np.abs(C @ x - d).max()) > eq_tol * (1.0 + float(np.abs(d).max())):
                 return False
         return True
 
     def _residual(self, k: int, v: np.ndarray) -> float:
-        r0, r1 = self.row_start[k], self.row_start[k + 1]
+        r0, r1 = self._rows[k]
         r = self._sqrt_w[r0:r1] * (self._A[r0:r1] @ v - self._b[r0:r1])
         return float(np.sqrt(r @ r))
 

@@ -21,6 +21,7 @@ CalcJacobianCenterOfMassTranslationalVelocity) through `RobotKinematics`,
 which caches them per configuration so tasks sharing a frame share the call.
 """
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Optional
@@ -41,13 +42,19 @@ BASE_ROWS = ("height", "roll", "pitch", "yaw")  # v_WB.z, then w_WB (world)
 # ---------------------------------------------------------------- rotations
 def rotation_log(R: np.ndarray) -> np.ndarray:
     """Rotation vector (axis * angle [rad]) of a rotation matrix, angle in [0, pi]."""
-    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    angle = float(np.arctan2(0.5 * np.linalg.norm(w), c))
+    # on Python floats: the same IEEE operations as on numpy scalars, without
+    # their per-operation overhead (a 3x3 matrix is too small for arrays)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    c = 0.5 * (r00 + r11 + r22 - 1.0)
+    wx, wy, wz = r21 - r12, r02 - r20, r10 - r01
+    w = np.array([wx, wy, wz])
+    angle = float(np.arctan2(0.5 * math.sqrt(w.dot(w)), c))  # |w| as np.linalg.norm
     if angle < 1e-6:
-        return 0.5 * w * (1.0 + angle * angle / 6.0)
+        k = 0.5 * (1.0 + angle * angle / 6.0)
+        return np.array([k * wx, k * wy, k * wz])
     if np.pi - angle > 1e-4:
-        return (angle / (2.0 * np.sin(angle))) * w
+        k = angle / (2.0 * float(np.sin(angle)))
+        return np.array([k * wx, k * wy, k * wz])
     # near pi: sym((R + I) / 2) = a a^T + O((pi - angle)^2); axis from its largest diagonal
     B = 0.25 * (R + R.T) + 0.5 * np.eye(3)
     k = int(np.argmax(np.diag(B)))
@@ -60,8 +67,8 @@ def rotation_log(R: np.ndarray) -> np.ndarray:
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of quaternions (w, x, y, z)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
+    aw, ax, ay, az = a.tolist() if isinstance(a, np.ndarray) else a
+    bw, bx, by, bz = b.tolist() if isinstance(b, np.ndarray) else b
     return np.array([aw * bw - ax * bx - ay * by - az * bz,
                      aw * bx + ax * bw + ay * bz - az * by,
                      aw * by - ax * bz + ay * bw + az * bx,
@@ -70,11 +77,13 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def quat_exp(r: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z) of the rotation vector r [rad]."""
-    angle = float(np.linalg.norm(r))
+    r = np.asarray(r, dtype=float)
+    angle = math.sqrt(r.dot(r))  # |r| as np.linalg.norm computes it
+    rx, ry, rz = r.tolist()  # Python floats: the same operations, less overhead
     if angle < 1e-12:
-        return np.array([1.0, 0.5 * r[0], 0.5 * r[1], 0.5 * r[2]])
-    s = np.sin(0.5 * angle) / angle
-    return np.array([np.cos(0.5 * angle), s * r[0], s * r[1], s * r[2]])
+        return np.array([1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz])
+    s = float(np.sin(0.5 * angle)) / angle
+    return np.array([float(np.cos(0.5 * angle)), s * rx, s * ry, s * rz])
 
 
 def quat_to_rotation(quat: np.ndarray) -> np.ndarray:
@@ -126,6 +135,10 @@ class RobotKinematics:
         self.joint_q_index = np.asarray(icub.q_index)
         self._instances = [icub.model_instance]
         self._mass = plant.CalcTotalMass(self.context, self._instances)
+        # flat indices of M's rows v_WB (translational) and the 38 columns
+        rows = self.v_columns[3:6]
+        self._com_rows_of_M = (rows[:, None] * plant.num_velocities()
+                               + self.v_columns[None, :])
         self._zero = np.zeros(3)
         self.q = plant.GetPositions(self.context).copy()
         self._cache: dict = {}
@@ -148,7 +161,7 @@ class RobotKinematics:
 
     def frame_jacobian(self, frame: Frame) -> np.ndarray:
         """(6, 38) spatial velocity Jacobian of `frame`'s origin in world, rows w then v."""
-        key = ("J", int(frame.index()))
+        key = ("J", frame)
         J = self._cache.get(key)
         if J is None:
             J = self._columns(self.plant.CalcJacobianSpatialVelocity(
@@ -159,7 +172,7 @@ class RobotKinematics:
 
     def frame_pose(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
         """(R_WF (3, 3), p_WF (3,)) of `frame` [m]."""
-        key = ("X", int(frame.index()))
+        key = ("X", frame)
         X = self._cache.get(key)
         if X is None:
             X_WF = frame.CalcPoseInWorld(self.context)
@@ -185,8 +198,7 @@ class RobotKinematics:
         J = self._cache.get("Jcom")
         if J is None:
             M = self.plant.CalcMassMatrix(self.context)
-            rows = self.v_columns[3:6]
-            J = (M[rows] if self._all_columns else M[np.ix_(rows, self.v_columns)]) / self._mass
+            J = M.take(self._com_rows_of_M) / self._mass
             self._cache["Jcom"] = J
         return J
 
@@ -201,7 +213,7 @@ class RobotKinematics:
         (world frame, left-multiplied), its position and the joints linearly."""
         q_next = np.array(q, dtype=float)
         quat = quat_multiply(quat_exp(v[0:3] * dt), q[self.quat_slice])
-        q_next[self.quat_slice] = quat / np.linalg.norm(quat)
+        q_next[self.quat_slice] = quat / math.sqrt(quat.dot(quat))  # / np.linalg.norm
         q_next[self.pos_slice] = q[self.pos_slice] + v[3:6] * dt
         q_next[self.joint_q_index] = q[self.joint_q_index] + v[NUM_BASE_V:] * dt
         return q_next
@@ -270,6 +282,7 @@ class FramePoseTask(Task):
         self.frame = kin.frame(frame_name)
         self.frame_name = frame_name
         self.local = expressed_in == "local"
+        self._all_rows = np.array_equal(self.rows, np.arange(len(FRAME_ROWS)))
         self.R_WF_ref = np.eye(3)
         self.p_WF_ref = np.zeros(3)
 
@@ -292,6 +305,8 @@ class FramePoseTask(Task):
             R_FW = R_WF.T
             e = np.concatenate([R_FW @ e[:3], R_FW @ e[3:]])
             J = np.vstack([R_FW @ J[:3], R_FW @ J[3:]])
+        if self._all_rows:  # the kinematics' cached array: read, never written
+            return J, e
         return J[self.rows], e[self.rows]
 
 
@@ -440,8 +455,11 @@ class JointLimits:
     def velocity_bounds(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) (32,) bounds on qdot [rad/s] at joint angles q [rad]."""
         k = self.gain / dt
-        lo = np.clip(k * (self.q_lower - q), -self.v_limit, self.v_limit)
-        hi = np.clip(k * (self.q_upper - q), -self.v_limit, self.v_limit)
+        # np.clip(x, -v, v) as minimum(maximum(x, -v), v), without its overhead
+        v_max = self.v_limit
+        v_min = -v_max
+        lo = np.minimum(np.maximum(k * (self.q_lower - q), v_min), v_max)
+        hi = np.minimum(np.maximum(k * (self.q_upper - q), v_min), v_max)
         return lo, hi
 
 
