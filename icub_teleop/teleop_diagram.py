@@ -19,7 +19,7 @@ own configuration (open loop) and a KinematicRobot system turns it into the
 MultibodyPositionToGeometryPose. Used to retarget recordings fast.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Optional
 
@@ -29,14 +29,13 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
-from . import polygon
 from .balance_monitor import SLICES as BAL, BalanceMonitor
 from .diff_ik_controller import DifferentialIkController
 from .meshcat_viz import TeleopVisualizer
 from .motion.faults import apply_replay_faults
 from .motion.load import load_motion
 from .motion.model import HumanMotion
-from .mvn_source import MvnSource, MvnSourceConfig
+from .mvn_source import MvnSource
 from .retargeting import RobotTargets
 from .retargeting_mapper import RetargetingMapper
 from .robustness import command_summary, controller_hold_monitor, input_summary
@@ -165,10 +164,8 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
             raise ValueError("--fault injects faults into a replayed recording; for a live"
                              " stream inject them at the sender: icub-teleop stream --fault")
         host, port = _live_address(scenario.motion.source)
-        src_cfg = MvnSourceConfig(mode="live", timeout_s=src_cfg.timeout_s,
-                                  period_s=src_cfg.period_s, host=host, port=port,
-                                  character_id=src_cfg.character_id,
-                                  latch_lead_s=src_cfg.latch_lead_s)
+        # the scenario's settings (drain, latch lead, ...) at the input's address
+        src_cfg = replace(src_cfg, mode="live", host=host, port=port)
         source = builder.AddSystem(MvnSource(src_cfg))
         import sys
 

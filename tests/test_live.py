@@ -64,3 +64,30 @@ def test_streamed_squat_is_followed_live(tmp_path):
     assert live["input"]["samples_used"] > 100
     # the robot followed: its base went down as far as in the replay, within 10 %
     assert live["base_height_drop_m"] == pytest.approx(replay["base_height_drop_m"], rel=0.10)
+
+
+def test_live_source_keeps_the_scenario_settings():
+    """A live scenario's mvn_source settings (drain mode, latch lead,
+    timeout, character) reach the source at the input's address; the
+    diagram once rebuilt the config from a few fields and silently dropped
+    the others (receiver_drain always took its default)."""
+    from icub_teleop.teleop_diagram import MakeTeleopDiagram
+
+    sc = load_scenario("live")
+    sc.motion.source = f"udp://127.0.0.1:{_free_udp_port()}"
+    sc.log.replay_html = False
+    sc.mvn_source.receiver_drain = "thread"
+    sc.mvn_source.latch_lead_s = 0.001
+    sc.mvn_source.timeout_s = 0.25
+    sc.mvn_source.character_id = 3
+    built = MakeTeleopDiagram(sc)
+    try:
+        source = built.diagram.GetSubsystemByName("mvn_source")
+        cfg = source.config
+        assert (cfg.mode, cfg.receiver_drain, cfg.latch_lead_s, cfg.timeout_s,
+                cfg.character_id) == ("live", "thread", 0.001, 0.25, 3)
+        assert cfg.port == int(sc.motion.source.rsplit(":", 1)[1])
+        assert source.receiver.drain == "thread"
+    finally:
+        for close in built.on_close:
+            close()
