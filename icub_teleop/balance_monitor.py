@@ -6,7 +6,8 @@ At a fixed period it reads the plant state and contact results and latches:
   normal force above a threshold (None when fewer than three corners do);
   this is the physical criterion the runs are judged by,
 - the feet polygon: hull of the whole soles of the stance feet of the
-  planned contact mode (input `contact_mode`; unconnected: of the feet that
+  planned contact mode (made again only when a corner moved 0.1 mm from
+  where it was when the hull was made: polygon.HeldHull) (input `contact_mode`; unconnected: of the feet that
   touch the ground). This is what the ZMP corrector plans with: it does not
   collapse when a foot rocks onto an edge or unloads, which would otherwise
   close a loop (polygon shrinks to one foot -> CoM kept over that foot ->
@@ -74,9 +75,6 @@ class BalanceMonitor(LeafSystem):
         self._foot_bodies = [s.body().index() for s in self._soles]
         self._foot_of = {int(b): k for k, b in enumerate(self._foot_bodies)}  # body -> foot
         self._alpha = 1.0 - np.exp(-2 * np.pi * config.lipm_zmp_filter_hz * config.period_s)
-        # the last feet polygon and its rounded corners (a pure cache by content)
-        self._feet_key: bytes = b""
-        self._feet_hull: Optional[polygon.SupportPolygon] = None
 
         nx = plant.num_multibody_states()
         self._state_in = self.DeclareVectorInputPort("plant_state", nx)
@@ -88,7 +86,8 @@ class BalanceMonitor(LeafSystem):
         self._mode_in = self.DeclareVectorInputPort("contact_mode", 1)
         self._x = self.DeclareDiscreteState(STATE_SIZE)
         self._poly = self.DeclareAbstractState(Value[object](None))
-        self._feet_poly = self.DeclareAbstractState(Value[object](None))
+        # the feet polygon held while the corners move less than 0.1 mm
+        self._feet_hull = self.DeclareAbstractState(Value[object](polygon.HeldHull()))
         self._mask = self.DeclareDiscreteState(8)
         # start poses of the soles (xy of origin), base height; set at init
         self._start = self.DeclareDiscreteState(5)
@@ -114,7 +113,8 @@ class BalanceMonitor(LeafSystem):
                                      {self.all_state_ticket()})
         self.DeclareAbstractOutputPort(
             "feet_polygon", lambda: Value[object](None),
-            lambda ctx, out: out.set_value(ctx.get_abstract_state(self._feet_poly).get_value()),
+            lambda ctx, out: out.set_value(
+                ctx.get_abstract_state(self._feet_hull).get_value().polygon),
             {self.all_state_ticket()})
         self.DeclareVectorOutputPort(
             "support_polygon_vertices", 2 * MAX_POLYGON_VERTICES, self._calc_vertices,
@@ -230,21 +230,13 @@ class BalanceMonitor(LeafSystem):
             feet = {1: [0], 2: [1]}.get(mode, [0, 1])
         else:
             feet = [k for k in range(2) if mask[4 * k:4 * k + 4].any()]
-        feet_poly = None
-        if feet:
-            # rounded to 0.1 mm: the same polygon tick after tick while the
-            # feet stand still (consumers cache on its vertices; so does this)
-            pts = np.concatenate([p_WC_all[k][:, :2] for k in feet]).round(4)
-            key = pts.tobytes()
-            if key == self._feet_key:
-                feet_poly = self._feet_hull
-            else:
-                try:
-                    feet_poly = polygon.convex_hull(pts)
-                except polygon.DegeneratePolygonError:
-                    feet_poly = None
-                self._feet_key, self._feet_hull = key, feet_poly
-        state.get_mutable_abstract_state(self._feet_poly).set_value(feet_poly)
+        # held while no corner moved 0.1 mm: the same polygon object tick after
+        # tick while the feet stand still, drifting by micrometres (its
+        # consumers cache their shrinks on it)
+        held = polygon.HeldHull() if first else state.get_abstract_state(self._feet_hull).get_value()
+        held = (held.update(np.concatenate([p_WC_all[k][:, :2] for k in feet])) if feet
+                else polygon.HeldHull())
+        state.get_mutable_abstract_state(self._feet_hull).set_value(held)
         state.get_mutable_discrete_state(self._mask).set_value(mask)
 
         h = self._base.EvalPoseInWorld(ctx).translation()[2]

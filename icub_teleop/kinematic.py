@@ -21,7 +21,8 @@ then discrete updates, each computed from the state before them):
      (RetargetingMapper._update);
   3. support phases (DOUBLE): the planned CoM = the mapper's previous CoM;
   4. robot: CoM at the controller's configuration q_k, the polygon of both
-     soles' corners (rounded to 0.1 mm, BalanceMonitor's feet polygon);
+     soles' corners (held while they move less than 0.1 mm: BalanceMonitor's
+     feet polygon);
   5. ZMP corrector: the planned CoM of step 3 on the polygon of step 4;
   6. controller: the mapper's references of step 2 and the corrector's
      output of the previous tick; q_{k+1} = q_k (+) v T (open loop).
@@ -222,8 +223,7 @@ class _Loop:
         plant = setup.plant
         self.soles = [plant.GetFrameByName(n, inst) for n in self.icub.sole_frame_names]
         self.p_SC = np.asarray(self.icub.p_SC)
-        self._feet_key: bytes = b""
-        self._feet_poly: Optional[polygon.SupportPolygon] = None
+        self._feet_hull = polygon.HeldHull()  # BalanceMonitor's rule
 
     # ---- the mapper (RetargetingMapper._update)
     def _map(self, rstate, sstate, frames: tuple, now: float):
@@ -245,20 +245,14 @@ class _Loop:
     # ---- the robot's side the ZMP corrector reads (BalanceMonitor's rules)
     def _feet_polygon(self) -> Optional[polygon.SupportPolygon]:
         """Hull of both soles' corners (double support) at the kinematics'
-        configuration, rounded to 0.1 mm (cached by content)."""
+        configuration, held while no corner moved 0.1 mm (BalanceMonitor's
+        polygon.HeldHull)."""
         pts = []
         for sole in self.soles:
             R, p = self.kin.frame_pose(sole)
             pts.append((self.p_SC @ R.T + p)[:, :2])
-        pts = np.round(np.vstack(pts), 4)
-        key = pts.tobytes()
-        if key != self._feet_key:
-            try:
-                self._feet_poly = polygon.convex_hull(pts)
-            except polygon.DegeneratePolygonError:
-                self._feet_poly = None
-            self._feet_key = key
-        return self._feet_poly
+        self._feet_hull = self._feet_hull.update(np.vstack(pts))
+        return self._feet_hull.polygon
 
     def _com_state(self, v_joints: np.ndarray) -> np.ndarray:
         """(6,) p_WCoM [m], v_WCoM [m/s] at the kinematics' configuration,

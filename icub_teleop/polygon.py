@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
 __all__ = [
     "DegeneratePolygonError",
+    "HeldHull",
     "SupportPolygon",
     "area",
     "centroid",
@@ -122,8 +124,9 @@ def _halfspaces_of_ccw(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 # Memos of convex_hull and shrink (pure functions of their arguments, whose
 # results are immutable): the callers that ask for the same polygon tick after
-# tick (sole corners rounded to 0.1 mm: BalanceMonitor, the support phases,
-# the ZMP corrector) get the same object back. Small, cleared when full.
+# tick (sole corners rounded to 0.1 mm: the support phases; the ZMP
+# corrector's shrinks) get the same object back (BalanceMonitor holds its
+# feet polygon with a HeldHull instead). Small, cleared when full.
 # Besides, each SupportPolygon keeps its own shrinks by margin (`_shrunk`,
 # not a field: a cache), which the same polygon object asks for every tick.
 _MEMO_SIZE = 64
@@ -155,6 +158,46 @@ def convex_hull(points_xy: np.ndarray, tol: float = _GEOM_TOL_M) -> SupportPolyg
         return _memo(_hull_memo, (P2.shape[0], P2.tobytes(), float(tol)),
                      lambda: _convex_hull(P2, tol))
     return _convex_hull(P, tol)
+
+
+@dataclass(frozen=True, eq=False)
+class HeldHull:
+    """The convex hull of points that move a little (the corners of feet
+    standing still, which drift by micrometres tick after tick): kept, the
+    same polygon object, while no point moved more than `tol_m` [m] from
+    where it was when the hull was made; else made again of the points as
+    they are. Immutable: `update` returns the HeldHull to keep (itself when
+    the hull holds), so a LeafSystem can keep it in its state.
+
+    points: (N, 2) [m] the hull was made of (None before any); polygon: the
+    hull (None when those points span no area)."""
+
+    points: Optional[np.ndarray] = None
+    polygon: Optional[SupportPolygon] = None
+    tol_m: float = 1e-4
+
+    def holds(self, points_xy: np.ndarray) -> bool:
+        """Does the hull stand for these points (same count, each within tol_m)?"""
+        P = self.points
+        return (P is not None and points_xy.shape == P.shape
+                and float(np.abs(points_xy - P).max(initial=0.0)) <= self.tol_m)
+
+    def update(self, points_xy: np.ndarray) -> "HeldHull":
+        """The HeldHull for the points now ((N, 2) [m]); raises ValueError on
+        non-finite points (as convex_hull)."""
+        P = np.asarray(points_xy, dtype=float)
+        if self.holds(P):
+            return self
+        try:
+            poly = convex_hull(P)
+        except DegeneratePolygonError:
+            poly = None
+        P = P.copy()
+        P.setflags(write=False)
+        return HeldHull(P, poly, self.tol_m)
+
+    def __deepcopy__(self, memo) -> "HeldHull":
+        return self  # immutable (Drake copies abstract state on every update)
 
 
 def _convex_hull(P: np.ndarray, tol: float) -> SupportPolygon:

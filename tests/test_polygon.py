@@ -10,12 +10,14 @@ from scipy.spatial import ConvexHull
 
 from icub_teleop.polygon import (
     DegeneratePolygonError,
+    HeldHull,
     SupportPolygon,
     area,
     centroid,
     contains,
     convex_hull,
     project,
+    rect_corners,
     rect_polygon,
     shrink,
     signed_distance,
@@ -249,3 +251,53 @@ def test_shrink_by_a_box_moves_each_edge_by_its_support_value():
     assert float(signed_distance(s2, np.zeros(2))) == pytest.approx(d0 - h, abs=1e-12)
     # a scalar margin is the disc (every edge by the same amount)
     assert float(signed_distance(shrink(rect, 0.03), np.zeros(2))) == pytest.approx(0.075 - 0.03)
+
+
+# ---------------------------------------------------------------- HeldHull
+def _two_soles() -> np.ndarray:
+    """(8, 2) the corners of two iCub soles 14 cm apart [m]."""
+    return np.concatenate([rect_corners([0.0, 0.07], FOOT), rect_corners([0.0, -0.07], FOOT)])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(-1e-4, 1e-4), st.floats(-1e-4, 1e-4)), min_size=8,
+                max_size=8),
+       st.floats(0.2, 3.0))
+def test_held_hull_holds_within_its_tolerance_and_remakes_beyond(jitter, scale):
+    """Feet corners that drift by micrometres keep the same polygon object
+    (the consumers' shrink caches live on it); past 0.1 mm on any corner the
+    hull is made again of the points as they are."""
+    corners = _two_soles()
+    held = HeldHull().update(corners)
+    np.testing.assert_array_equal(held.polygon.vertices, convex_hull(corners).vertices)
+    J = np.asarray(jitter)
+    moved = corners + J
+    again = held.update(moved)
+    if np.abs(moved - corners).max() <= held.tol_m:  # the points' own deviation
+        assert again is held and again.polygon is held.polygon
+    else:
+        assert again is not held
+        np.testing.assert_array_equal(again.polygon.vertices, convex_hull(moved).vertices)
+    # one corner 2 mm off: always a new hull, of the new points
+    far = moved.copy()
+    far[3] += [0.0, 0.002 * scale]
+    remade = again.update(far)
+    assert remade is not again
+    np.testing.assert_array_equal(remade.polygon.vertices, convex_hull(far).vertices)
+    # the held polygon's vertices are never farther than tol from the points now
+    d = np.abs(again.polygon.vertices[:, None, :] - moved[None, :, :]).max(axis=2).min(axis=1)
+    assert d.max() <= held.tol_m + 1e-15
+
+
+def test_held_hull_other_point_counts_degenerate_and_bad_points():
+    corners = _two_soles()
+    held = HeldHull().update(corners)
+    one_foot = held.update(corners[:4])  # a foot lifted: another count, another hull
+    assert one_foot is not held
+    np.testing.assert_array_equal(one_foot.polygon.vertices, convex_hull(corners[:4]).vertices)
+    line = held.update(np.array([[0.0, 0.0], [0.1, 0.0], [0.2, 0.0]]))
+    assert line.polygon is None  # no area: no polygon, no exception
+    bad = corners.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(ValueError):
+        held.update(bad)
