@@ -245,10 +245,13 @@ class DifferentialIkController(LeafSystem):
 
     Output ports (read from the discrete state):
       desired_state   (64) [q_cmd (32) rad, v_cmd (32) rad/s] for the PD actuators
-      status          (2 L + 3) ok per level (1/0), residual per level
-                      (sqrt of the level's weighted cost), tick time [ms], count
-                      of held ticks (failed solve or bad references), count of
-                      levels the active set handed to Clarabel (status_names())
+      status          (2 L + 3) ok per level (1/0; 0 on a tick that moved:
+                      no solver solved that level, which kept the level
+                      above's optimum), residual per level (sqrt of the
+                      level's weighted cost), tick time [ms], count of held
+                      ticks (failed solve or bad references), count of levels
+                      whose first solver failed (handed down the chain daqp ->
+                      active set -> Clarabel, or kept) (status_names())
       configuration   (nq) the controller's integrated configuration of `plant`
       active_stack    (1) the stack the last tick ran (0 double, 1 left, 2 right)
     """

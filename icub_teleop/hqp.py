@@ -593,10 +593,16 @@ class HqpResult:
     #                       active_set -> Clarabel, active_set -> Clarabel)
     jacobian_ms: float  # task evaluation (Jacobians, errors) [ms]
     level_ms: np.ndarray  # (L,) each level's build + solve [ms]
+    # (L,) bool: no solver solved the level (below the first); it kept the
+    # level above's optimum, which meets the box and every higher row
+    degraded: Optional[np.ndarray] = None
 
     @property
     def success(self) -> bool:
-        return bool(self.ok.all() and np.isfinite(self.v).all())
+        """v is a solution: every level solved or (below the first) kept
+        the level above's optimum."""
+        done = self.ok if self.degraded is None else (self.ok | self.degraded)
+        return bool(done.all() and np.isfinite(self.v).all())
 
 
 class HierarchicalQp:
@@ -706,20 +712,23 @@ class HierarchicalQp:
         lo_all, hi_all = self._lower, self._upper
         lo_all[self.bounded] = lower
         hi_all[self.bounded] = upper
-        x, ok, fallback, iters, level_ms = self._cascade(lower, upper, self.solver)
-        if ok.all():
+        x, ok, fallback, iters, level_ms, degraded = self._cascade(lower, upper, self.solver)
+        if (ok | degraded).all():
             self._warm = x
         L = self.num_levels
         residual = np.array([self._residual(k, x) for k in range(L)])
-        return HqpResult(x, ok, residual, iters, fallback, jac_ms, level_ms)
+        return HqpResult(x, ok, residual, iters, fallback, jac_ms, level_ms, degraded)
 
     def _cascade(self, lower: np.ndarray, upper: np.ndarray, solver: str):
         """Levels 1..L with `solver`; a level it does not solve goes on to the
         next solver of the chain daqp -> active_set -> the MP solver
-        (Clarabel), marked in fallback. Returns (x, ok, fallback,
-        iterations, level_ms)."""
+        (Clarabel), marked in fallback. A level below the first that none
+        of them solves keeps the level above's optimum (degraded): it meets
+        the box and every higher level's rows, so the lower levels go on
+        from it. Returns (x, ok, fallback, iterations, level_ms, degraded)."""
         L = self.num_levels
         ok = np.zeros(L, dtype=bool)
+        degraded = np.zeros(L, dtype=bool)
         fallback = np.zeros(L, dtype=bool)
         iters = np.zeros(L, dtype=int)
         level_ms = np.zeros(L)
@@ -741,7 +750,12 @@ class HierarchicalQp:
             C = A[:r0] if k else None
             d = C @ x if k else None
             xk, good = None, False
-            if solver == "daqp":
+            # a non-finite cost goes to no solver (Clarabel was seen to
+            # return a feasible point for one, as if solved)
+            posed = bool(np.isfinite(g).all() and np.isfinite(H).all())
+            if not posed:
+                fallback[k] = True
+            elif solver == "daqp":
                 xk, iters[k] = self._daqp[k].solve(H, g, C, d, lo_all, hi_all)
                 good = self._valid(xk, C, d, lo_9, hi_9, 1e-8)
                 if not good:
@@ -750,7 +764,7 @@ class HierarchicalQp:
                     # limits under the feet rows) infeasible: this level with
                     # the exact active set, from the level above's optimum
                     fallback[k] = True
-            if not good and solver in ("daqp", "active_set"):
+            if posed and not good and solver in ("daqp", "active_set"):
                 warm = solver == "active_set"  # its own last working sets (daqp: none)
                 res = solve_box_eq_qp(H, g, C, d, lo_all, hi_all, x,
                                       guess=self._guess[k] if warm else None)
@@ -761,16 +775,25 @@ class HierarchicalQp:
                     xk, good = res.x, True
                 else:
                     fallback[k] = True
-            if not good:
+            if posed and not good:
                 xk, good = self._mp[k].solve(H, g, C, d, lower, upper, self._warm_levels[k])
                 good = good and self._valid(xk, C, d, lo_all - 1e-5, hi_all + 1e-5, 1e-5)
             level_ms[k] = (time.perf_counter() - tk) * 1e3
             if not good:
-                break
+                if k == 0:
+                    break  # nothing above to keep: the tick fails
+                # Seen with references far past the joint ranges: the higher
+                # rows and the bounds at their limits make the level
+                # degenerate for all three solvers. x (the level above's
+                # optimum) is feasible for it: keep it, this level unimproved.
+                degraded[k] = True
+                fallback[k] = True
+                self._warm_levels[k] = x
+                continue
             ok[k] = True
             x = np.minimum(np.maximum(xk, lo_all), hi_all)  # MP solvers: exactly inside the box
             self._warm_levels[k] = x
-        return x, ok, fallback, iters, level_ms
+        return x, ok, fallback, iters, level_ms, degraded
 
     def _valid(self, x, C, d, lo_tol, hi_tol, eq_tol: float) -> bool:
         """Finite, inside the box widened by a tolerance (lo_tol, hi_tol (n,):

@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from pydrake.systems.analysis import Simulator
 
@@ -205,6 +205,10 @@ def test_cartesian_targets_decay_at_their_gains(model, task, offset):
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**32 - 1), beyond=st.floats(0.0, 2.0),
        rate_factor=st.floats(0.0, 20.0))
+# found by Hypothesis: level 3 degenerate for DAQP, the active set and
+# Clarabel on 9 of the 30 ticks, which were held until such a level kept the
+# level above's optimum (hqp.HierarchicalQp._cascade)
+@example(seed=153, beyond=0.2109375, rate_factor=11.0)
 def test_commands_never_leave_the_ranges_or_exceed_the_speed_limits(controller, model, seed,
                                                                      beyond, rate_factor):
     """Random references up to `beyond` rad past the joint ranges, reference

@@ -369,3 +369,38 @@ def test_stack_errors_and_bad_arguments(kin):
         HierarchicalQp.from_stack(PAPER, tasks, 38, np.arange(6, 38), solver="gurobi")
     with pytest.raises(ValueError, match="damping"):
         HierarchicalQp.from_stack(PAPER, tasks, 38, np.arange(6, 38), damping=0.0)
+
+
+@pytest.mark.parametrize("solver", ["daqp", "active_set"])
+def test_a_level_no_solver_solves_keeps_the_level_above(kin, solver):
+    """A level below the first that no solver of the chain solves (here its
+    targets are not finite, so every solver fails on it for certain) keeps
+    the level above's optimum: the tick still succeeds, the box and the
+    higher rows hold exactly, and the levels below go on from it. (Seen in
+    the controller with references far past the joint ranges: tests/
+    test_diff_ik_controller.py's limits test, seed 153.) The first level has
+    nothing above it: failing there fails the tick."""
+    rng = np.random.default_rng(5)
+    tasks = paper_tasks(kin)
+    stack = "(lFoot + rFoot + head) / com / (base + torso + lArm + rArm)"
+    hqp = HierarchicalQp.from_stack(stack, tasks, 38, np.arange(6, 38), solver=solver)
+    one = HierarchicalQp.from_stack("lFoot + rFoot + head", tasks, 38, np.arange(6, 38),
+                                    solver=solver)
+    limits = JointLimits.from_model(kin.icub, 0.5)
+    start(kin)
+    random_references(tasks, kin, rng)
+    lo, hi = limits.velocity_bounds(kin.joint_positions(), DT)
+    hqp.solve(kin, lo, hi)  # the rows at this configuration
+    A, b = hqp._A.copy(), hqp._b.copy()
+    r1, r2 = hqp.row_start[1], hqp.row_start[2]
+    b[r1:r2] = np.nan  # the CoM level: unsolvable
+    res = hqp.solve_rows(A, b, lo, hi)
+    assert res.success
+    assert list(res.ok) == [True, False, True] and list(res.degraded) == [False, True, False]
+    assert res.fallback[1]
+    v1 = one.solve_rows(A[:r1], b[:r1], lo, hi).v  # level 1 alone
+    np.testing.assert_allclose(A[:r2] @ res.v, A[:r2] @ v1, atol=1e-9)  # levels 1-2 rows kept
+    assert np.all(res.v[6:] >= lo - 1e-12) and np.all(res.v[6:] <= hi + 1e-12)
+    assert not np.allclose(res.v, v1)  # level 3 moved on from there
+    b[:r1] = np.nan  # the first level: nothing to keep
+    assert not hqp.solve_rows(A, b, lo, hi).success
