@@ -6,9 +6,9 @@ At a fixed period it reads the plant state and contact results and latches:
   normal force above a threshold (None when fewer than three corners do);
   this is the physical criterion the runs are judged by,
 - the feet polygon: hull of the whole soles of the stance feet of the
-  planned contact mode (made again only when a corner moved 0.1 mm from
-  where it was when the hull was made: polygon.HeldHull) (input `contact_mode`; unconnected: of the feet that
-  touch the ground). This is what the ZMP corrector plans with: it does not
+  planned contact mode (input `contact_mode`; unconnected: of the feet that
+  touch the ground), made again only when a corner moved 0.1 mm from where
+  it was when the hull was made (polygon.HeldHull). This is what the ZMP corrector plans with: it does not
   collapse when a foot rocks onto an edge or unloads, which would otherwise
   close a loop (polygon shrinks to one foot -> CoM kept over that foot ->
   the other foot stays unloaded),
@@ -233,7 +233,8 @@ class BalanceMonitor(LeafSystem):
         # held while no corner moved 0.1 mm: the same polygon object tick after
         # tick while the feet stand still, drifting by micrometres (its
         # consumers cache their shrinks on it)
-        held = polygon.HeldHull() if first else state.get_abstract_state(self._feet_hull).get_value()
+        held = (polygon.HeldHull() if first
+                else state.get_abstract_state(self._feet_hull).get_value())
         held = (held.update(np.concatenate([p_WC_all[k][:, :2] for k in feet])) if feet
                 else polygon.HeldHull())
         state.get_mutable_abstract_state(self._feet_hull).set_value(held)

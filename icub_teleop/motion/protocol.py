@@ -86,6 +86,9 @@ _JOINT_DTYPE = np.dtype([("parent", ">i4"), ("child", ">i4"), ("r", ">f4", 3)])
 _COM_DTYPE = np.dtype([("p", ">f4", 3)])
 _ITEM_DTYPES = {POSE_EULER: _POSE_E_DTYPE, POSE_QUATERNION: _POSE_Q_DTYPE,
                 JOINT_ANGLES: _JOINT_DTYPE, CENTER_OF_MASS: _COM_DTYPE}
+# per message type, the float fields checked for finite values
+_FLOAT_FIELDS = {t: tuple(n for n in d.names if d[n].base.kind == "f")
+                 for t, d in _ITEM_DTYPES.items()}
 assert (_POSE_Q_DTYPE.itemsize, _POSE_E_DTYPE.itemsize, _JOINT_DTYPE.itemsize,
         _COM_DTYPE.itemsize) == (32, 28, 20, 12)
 
@@ -483,16 +486,15 @@ def _items(h: DatagramHeader, payload: bytes) -> np.ndarray:
             "bad_item_size", f"type {h.message_type:02d}: {h.num_items} items of"
             f" {dtype.itemsize} B in {len(payload)} B")
     items = np.frombuffer(payload, dtype=dtype, count=h.num_items)
-    for name in dtype.names:
-        if dtype[name].base.kind == "f":
-            if not np.all(np.isfinite(items[name])):
-                raise DatagramError("non_finite", f"type {h.message_type:02d} {name}")
+    for name in _FLOAT_FIELDS[h.message_type]:
+        if not np.isfinite(items[name]).all():
+            raise DatagramError("non_finite", f"type {h.message_type:02d} {name}")
     return items
 
 
 def _check_segment_ids(h: DatagramHeader, ids: np.ndarray, reason: str) -> None:
     n_max = h.num_body_segments + h.num_props + h.num_finger_segments
-    if np.any(ids < 1) or np.any(ids > n_max):
+    if ids.min() < 1 or ids.max() > n_max:  # ids: at least one (num_items >= 1)
         raise DatagramError(reason, f"segment IDs outside 1..{n_max}")
 
 
@@ -507,10 +509,31 @@ def decode_datagram(data: bytes) -> Datagram:
     mt = h.message_type
     if mt not in KNOWN_MESSAGE_TYPES:
         return Datagram(h, None, hash(data))
-    return dataclasses.replace(_decode_known(h, data), digest=hash(data))
+    return Datagram(h, _decode_known(h, data), hash(data))
 
 
-def _decode_known(h: DatagramHeader, data: bytes) -> Datagram:
+_JOINT_INDEX_MEMO: dict[bytes, np.ndarray] = {}
+
+
+def _joint_indices(parent_seg: np.ndarray, child_seg: np.ndarray) -> np.ndarray:
+    """(n,) JOINT_NAMES index of each (parent, child) segment ID pair, -1 for
+    a pair the model does not know; memoised on the IDs (a stream sends the
+    same skeleton in every sample). Read-only."""
+    key = parent_seg.tobytes() + child_seg.tobytes()
+    joint = _JOINT_INDEX_MEMO.get(key)
+    if joint is None:
+        get = JOINT_INDEX_BY_SEGMENT_IDS.get
+        joint = np.array([get(p, -1) for p in zip(parent_seg.tolist(), child_seg.tolist())],
+                         dtype=np.int64)
+        joint.setflags(write=False)
+        if len(_JOINT_INDEX_MEMO) >= 16:
+            _JOINT_INDEX_MEMO.clear()
+        _JOINT_INDEX_MEMO[key] = joint
+    return joint
+
+
+def _decode_known(h: DatagramHeader, data: bytes) -> Payload:
+    """The payload of a datagram of a known type; raises DatagramError."""
     mt = h.message_type
     if h.num_body_segments != NUM_SEGMENTS:
         raise DatagramError("segment_count", f"{h.num_body_segments} body segments,"
@@ -530,36 +553,36 @@ def _decode_known(h: DatagramHeader, data: bytes) -> Datagram:
         hh, mm, ss, ms = (int(g) for g in match.groups())
         if hh > 23 or mm > 59 or ss > 59:
             raise DatagramError("bad_time_code", payload[4:].decode("ascii"))
-        return Datagram(h, TimeCodeItem(payload[4:].decode("ascii"),
-                                        hh * 3600.0 + mm * 60.0 + ss + ms / 1000.0))
+        return TimeCodeItem(payload[4:].decode("ascii"),
+                            hh * 3600.0 + mm * 60.0 + ss + ms / 1000.0)
     items = _items(h, payload)
     if mt == POSE_QUATERNION:
         ids = items["id"].astype(np.int64)
         _check_segment_ids(h, ids, "bad_segment_id")
         quat = items["q"].astype(float)
-        if np.any(np.abs(np.linalg.norm(quat, axis=1) - 1.0) > QUATERNION_NORM_TOL):
+        # np.linalg.norm(quat, axis=1) by its own formula, without its overhead
+        if (np.abs(np.sqrt(np.add.reduce(quat * quat, axis=1)) - 1.0)
+                > QUATERNION_NORM_TOL).any():
             raise DatagramError("bad_quaternion", "orientation far from unit norm")
-        return Datagram(h, PoseQuaternionItems(ids, items["p"].astype(float), quat))
+        return PoseQuaternionItems(ids, items["p"].astype(float), quat)
     if mt == POSE_EULER:
         ids = items["id"].astype(np.int64)
         _check_segment_ids(h, ids, "bad_segment_id")
-        return Datagram(h, PoseEulerItems(ids, items["p"].astype(float) / 100.0,
-                                          np.radians(items["r"].astype(float))))
+        return PoseEulerItems(ids, items["p"].astype(float) / 100.0,
+                              np.radians(items["r"].astype(float)))
     if mt == JOINT_ANGLES:
         parent = items["parent"].astype(np.int64)
         child = items["child"].astype(np.int64)
-        _check_segment_ids(h, parent // POINTS_PER_SEGMENT, "bad_point_id")
-        _check_segment_ids(h, child // POINTS_PER_SEGMENT, "bad_point_id")
-        pairs = zip((parent // POINTS_PER_SEGMENT).tolist(),
-                    (child // POINTS_PER_SEGMENT).tolist())
-        joint = np.array([JOINT_INDEX_BY_SEGMENT_IDS.get(p, -1) for p in pairs],
-                         dtype=np.int64)
-        return Datagram(h, JointAngleItems(parent, child, joint,
-                                           np.radians(items["r"].astype(float))))
+        parent_seg = parent // POINTS_PER_SEGMENT
+        child_seg = child // POINTS_PER_SEGMENT
+        _check_segment_ids(h, parent_seg, "bad_point_id")
+        _check_segment_ids(h, child_seg, "bad_point_id")
+        joint = _joint_indices(parent_seg, child_seg)
+        return JointAngleItems(parent, child, joint, np.radians(items["r"].astype(float)))
     # CENTER_OF_MASS
     if h.num_items != 1:
         raise DatagramError("bad_item_size", f"centre of mass: {h.num_items} items")
-    return Datagram(h, CenterOfMassItem(items["p"][0].astype(float)))
+    return CenterOfMassItem(items["p"][0].astype(float))
 
 
 # ---------------------------------------------------------------- assembling
@@ -631,27 +654,27 @@ def _frame_from_parts(parts: _Parts, sample_counter: int) -> HumanFrame:
     joint_angles = np.full((NUM_JOINTS, 3), nan)
     p_WCoM = np.full(3, nan)
     if parts.has(POSE_QUATERNION):
-        seen = np.zeros(NUM_SEGMENTS, dtype=int)
+        seen = np.zeros(NUM_SEGMENTS, dtype=np.int64)
         for item in parts.payloads(POSE_QUATERNION):
             body = item.segment_ids <= NUM_SEGMENTS  # props and fingers follow
             idx = item.segment_ids[body] - 1
-            np.add.at(seen, idx, 1)
+            seen += np.bincount(idx, minlength=NUM_SEGMENTS)  # np.add.at(seen, idx, 1)
             p_WS[idx] = item.p_WS[body]
             quat_WS[idx] = item.quat_WS[body]
-        if np.any(seen > 1):
+        if seen.max() > 1:
             raise _SampleError("duplicate_segments")
-        if np.any(seen == 0):
+        if seen.min() == 0:
             raise _SampleError("missing_segments")
     if parts.has(JOINT_ANGLES):
-        seen = np.zeros(NUM_JOINTS, dtype=int)
+        seen = np.zeros(NUM_JOINTS, dtype=np.int64)
         for item in parts.payloads(JOINT_ANGLES):
             known = item.joint_index >= 0
             idx = item.joint_index[known]
-            np.add.at(seen, idx, 1)
+            seen += np.bincount(idx, minlength=NUM_JOINTS)  # np.add.at(seen, idx, 1)
             joint_angles[idx] = item.angles[known]
-        if np.any(seen > 1):
+        if seen.max() > 1:
             raise _SampleError("duplicate_joints")
-        if np.any(seen == 0):
+        if seen.min() == 0:
             raise _SampleError("missing_joints")
     if parts.has(CENTER_OF_MASS):
         p_WCoM = parts.payloads(CENTER_OF_MASS)[0].p_WCoM
