@@ -299,8 +299,9 @@ class _Loop:
         if solved:
             v = res.v
             q_next = kin.integrate(q, v, self.T)
-            q_cmd = np.clip(q_next[kin.joint_q_index], icub.q_lower, icub.q_upper)
-            v_cmd = (np.clip(v[6:], -icub.v_limit, icub.v_limit)
+            # np.clip as minimum(maximum()) (the controller's own arithmetic)
+            q_cmd = np.minimum(np.maximum(q_next[kin.joint_q_index], icub.q_lower), icub.q_upper)
+            v_cmd = (np.minimum(np.maximum(v[6:], -icub.v_limit), icub.v_limit)
                      if ctrl.config.velocity_feedforward else np.zeros(32))
             new_cmd = np.concatenate([q_cmd, v_cmd])
         else:

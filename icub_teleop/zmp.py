@@ -433,7 +433,9 @@ class ZmpQp:
 
     Variables: p_WZmp (2). One QuadraticCost (½ pᵀQp + qᵀp + c) and one
     LinearConstraint of 2 × max_edges rows (polygon rows, then capture rows,
-    unused rows 0 p ≤ 1), updated with UpdateCoefficients every solve.
+    unused rows 0 p ≤ 1), updated with UpdateCoefficients every solve by a
+    Drake solver. With `daqp` (no Drake solver) the same rows in use go to
+    DAQP directly and the program is left as it is.
     """
 
     def __init__(self, solver: str = "clarabel", max_edges: int = 16,
@@ -499,17 +501,20 @@ class ZmpQp:
                 if (x_unc is not None and np.isfinite(x_unc).all() and (
                         Gr @ x_unc <= hr + 1e-12).all()):  # _polish's feasibility [m]
                     return ZmpQpSolution(True, x_unc, False, False, "unconstrained", True)
-        G, h = self._G, self._h
-        G[:] = 0.0
-        h[:] = 1.0
-        G[:K] = A_zmp
-        h[:K] = b_zmp
-        if Kc:
-            G[M:M + Kc] = A_cap
-            h[M:M + Kc] = b_cap
-        self.cost.evaluator().UpdateCoefficients(Q, q, 0.0, True)
-        self.constraint.evaluator().UpdateCoefficients(G, self._lb, h)
         nan2 = np.full(2, np.nan)
+        if self.solver is not None:
+            # the program's bindings, updated in place for a Drake solver
+            # (DAQP, the default, reads the same rows Gr, hr directly)
+            G, h = self._G, self._h
+            G[:] = 0.0
+            h[:] = 1.0
+            G[:K] = A_zmp
+            h[:K] = b_zmp
+            if Kc:
+                G[M:M + Kc] = A_cap
+                h[M:M + Kc] = b_cap
+            self.cost.evaluator().UpdateCoefficients(Q, q, 0.0, True)
+            self.constraint.evaluator().UpdateCoefficients(G, self._lb, h)
         if self.solver is None:
             # the rows in use of the same program; exit flag 1: optimal
             n = Gr.shape[0]
