@@ -51,7 +51,7 @@ import numpy as np
 from . import polygon
 from .diff_ik_controller import DifferentialIkController, MakeKinematicPlant
 from .motion.model import HumanMotion
-from .retargeting import RobotTargets
+from .retargeting import JointMap, RobotTargets, load_joint_map
 from .robot import load_robot_config
 from .scenario import Scenario
 from .start_posture import load_start_posture
@@ -101,6 +101,10 @@ class KinematicSetup:
     icub: object
     targets: RobotTargets
     controller: DifferentialIkController
+    # the compiled joint map of the scenario's retargeting.joint_map (its
+    # path, "" for models/joint_map.yaml): read once, not on every run
+    joint_map: Optional[JointMap] = None
+    joint_map_path: str = ""
 
     @staticmethod
     def make(scenario: Scenario) -> "KinematicSetup":
@@ -108,7 +112,14 @@ class KinematicSetup:
         plant, icub = MakeKinematicPlant(robot_cfg)
         targets = RobotTargets.from_plant(plant, icub, load_start_posture(robot_cfg.robot))
         controller = DifferentialIkController(plant, icub, scenario.controller)
-        return KinematicSetup(plant, icub, targets, controller)
+        path = scenario.retargeting.joint_map or ""
+        return KinematicSetup(plant, icub, targets, controller, load_joint_map(path or None), path)
+
+    def joint_map_for(self, scenario: Scenario) -> Optional[JointMap]:
+        """The compiled joint map when the scenario names the same file
+        (None: the mapper reads the scenario's own)."""
+        return self.joint_map if (scenario.retargeting.joint_map or "") == self.joint_map_path \
+            else None
 
 
 def _needs_single_support(result: dict[str, np.ndarray], scenario: Scenario) -> bool:
@@ -207,7 +218,8 @@ class _Loop:
         self.icub = setup.icub
         self.hqp = ctrl.hqp  # the double-support cascade
         # the mapper's pure parts (Retargeter, ReferenceSmoother), as its _update runs them
-        self.mapper = RetargetingMapper.for_motion(setup.targets, motion, sc.retargeting)
+        self.mapper = RetargetingMapper.for_motion(setup.targets, motion, sc.retargeting,
+                                                   setup.joint_map_for(sc))
         self.zmp = ZmpCorrection(sc.zmp)
         self.default_polygon = setup.targets.support
         stack = set(ctrl._stack_tasks[0]) if hasattr(ctrl, "_stack_tasks") else set(ctrl.tasks)
@@ -372,6 +384,7 @@ class _Loop:
             w1 = time.perf_counter()
             kin.set_positions(q)
             m_state = self._com_state(cmd[32:])
+            A["p_WCoM"][k] = m_state[:3]  # the robot's CoM at q_k (row k's q)
             poly = self._feet_polygon()
             if poly is None:
                 poly = self.default_polygon
@@ -395,10 +408,9 @@ class _Loop:
             if res is not None:
                 A["jacobian_ms"][k] = res.jacobian_ms
                 A["level_ms"][k] = res.level_ms
-        # the robot's CoM along the result (one pass, outside the timed loop)
-        for j in range(1, n):
-            kin.set_positions(A["q"][j])
-            A["p_WCoM"][j] = kin.com_position()
+        # the robot's CoM at the last row's q (the others: each tick's own)
+        kin.set_positions(A["q"][K])
+        A["p_WCoM"][K] = kin.com_position()
         A["frames"] = np.array(m.num_samples)
         return A
 
