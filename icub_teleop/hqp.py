@@ -595,14 +595,13 @@ class HqpResult:
     level_ms: np.ndarray  # (L,) each level's build + solve [ms]
     # (L,) bool: no solver solved the level (below the first); it kept the
     # level above's optimum, which meets the box and every higher row
-    degraded: Optional[np.ndarray] = None
+    degraded: np.ndarray
 
     @property
     def success(self) -> bool:
         """v is a solution: every level solved or (below the first) kept
         the level above's optimum."""
-        done = self.ok if self.degraded is None else (self.ok | self.degraded)
-        return bool(done.all() and np.isfinite(self.v).all())
+        return bool((self.ok | self.degraded).all() and np.isfinite(self.v).all())
 
 
 class HierarchicalQp:

@@ -502,9 +502,18 @@ class ZmpQp:
                         Gr @ x_unc <= hr + 1e-12).all()):  # _polish's feasibility [m]
                     return ZmpQpSolution(True, x_unc, False, False, "unconstrained", True)
         nan2 = np.full(2, np.nan)
-        if self.solver is not None:
-            # the program's bindings, updated in place for a Drake solver
-            # (DAQP, the default, reads the same rows Gr, hr directly)
+        if self.solver is None:
+            # DAQP: the program's rows in use, read directly; exit flag 1: optimal
+            n = Gr.shape[0]
+            x0, _, flag, _ = daqp.solve(np.asarray(Q, dtype=float), np.asarray(q, dtype=float),
+                                        Gr, hr, self._daqp_lower[:n], self._daqp_sense[:n],
+                                        **self._daqp_options)
+            status = "daqp" if flag == 1 else f"daqp(exit flag {flag})"
+            if flag != 1:
+                return ZmpQpSolution(False, nan2, False, False, status, False)
+            x0 = np.asarray(x0, dtype=float)
+        else:
+            # a Drake solver: the program's bindings, updated in place
             G, h = self._G, self._h
             G[:] = 0.0
             h[:] = 1.0
@@ -515,17 +524,6 @@ class ZmpQp:
                 h[M:M + Kc] = b_cap
             self.cost.evaluator().UpdateCoefficients(Q, q, 0.0, True)
             self.constraint.evaluator().UpdateCoefficients(G, self._lb, h)
-        if self.solver is None:
-            # the rows in use of the same program; exit flag 1: optimal
-            n = Gr.shape[0]
-            x0, _, flag, _ = daqp.solve(np.asarray(Q, dtype=float), np.asarray(q, dtype=float),
-                                        Gr, hr, self._daqp_lower[:n], self._daqp_sense[:n],
-                                        **self._daqp_options)
-            status = "daqp" if flag == 1 else f"daqp(exit flag {flag})"
-            if flag != 1:
-                return ZmpQpSolution(False, nan2, False, False, status, False)
-            x0 = np.asarray(x0, dtype=float)
-        else:
             result = self.solver.Solve(self.prog, None, self.options)
             status = result.get_solution_result().name
             if not result.is_success():
