@@ -190,19 +190,107 @@ def _strip_collisions(urdf_text: str) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-def prepared_urdf(robot: str = "iCubNancy01", *, link_collisions: bool = True
-                  ) -> PreparedUrdf:
+def _pose_of(el) -> "RigidTransform":
+    """X_PC of a URDF joint's <origin> (or of a <frame>'s own xyz/rpy)."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    o = el if el.tag == "frame" else el.find("origin")
+    if o is None:
+        return RigidTransform()
+    xyz = [float(v) for v in o.get("xyz", "0 0 0").split()]
+    rpy = [float(v) for v in o.get("rpy", "0 0 0").split()]
+    return RigidTransform(RollPitchYaw(rpy), xyz)
+
+
+def _pose_attrs(X) -> dict[str, str]:
+    from pydrake.math import RollPitchYaw
+
+    return {"xyz": " ".join(repr(float(v)) for v in X.translation()),
+            "rpy": " ".join(repr(float(v)) for v in RollPitchYaw(X.rotation()).vector())}
+
+
+def lump_massless_links(urdf_text: str) -> tuple[str, list[str]]:
+    """Turn every link that is welded to its parent (fixed joint) and has no
+    mass and no geometry into a Drake `<frame>` on the nearest body that
+    stays (its pose composed along the chain), re-attaching the joints
+    below it. (text, names of the links made frames).
+
+    iCub's URDF has 20 such links (sensor, DH and skin frames, the soles);
+    as bodies they made 60 bodies for 39 positions, and each step of the
+    plant walked all of them. A massless, geometry-free welded body adds
+    nothing to the dynamics, so the physics is the same (tests/test_robot.py
+    compares mass matrices, CoM and frame poses), at ~0.93x the time per
+    step. Frames keep their names: `plant.GetFrameByName("l_sole")` works
+    as before, and `.body()` is the foot."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(urdf_text)
+    links = {link.get("name"): link for link in root.findall("link")}
+
+    def massless_bare(link) -> bool:
+        inertial = link.find("inertial")
+        mass = inertial.find("mass") if inertial is not None else None
+        m = 0.0 if mass is None else float(mass.get("value", "0"))
+        return m == 0.0 and link.find("visual") is None and link.find("collision") is None
+
+    lumped: dict[str, tuple] = {}  # link -> (parent link, X_PL)
+    for joint in root.findall("joint"):
+        parent, child = joint.find("parent"), joint.find("child")
+        if joint.get("type") != "fixed" or parent is None or child is None:
+            continue
+        name = child.get("link")
+        if name in links and massless_bare(links[name]):
+            lumped[name] = (parent.get("link"), _pose_of(joint))
+            root.remove(joint)
+            root.remove(links.pop(name))
+
+    def on_body(name: str):
+        """(the body `name` ends up on, X_BN)."""
+        from pydrake.math import RigidTransform
+
+        X_BN = RigidTransform()
+        while name in lumped:
+            parent, X_PL = lumped[name]
+            X_BN = X_PL.multiply(X_BN)
+            name = parent
+        return name, X_BN
+
+    for joint in root.findall("joint"):  # joints hanging below a lumped link
+        parent = joint.find("parent")
+        if parent is not None and parent.get("link") in lumped:
+            body, X_BP = on_body(parent.get("link"))
+            parent.set("link", body)
+            origin = joint.find("origin")
+            X_BC = X_BP.multiply(_pose_of(joint))
+            if origin is None:
+                origin = ET.SubElement(joint, "origin")
+            origin.attrib.update(_pose_attrs(X_BC))
+    for frame in root.findall("frame"):  # frames already on a lumped link
+        if frame.get("link") in lumped:
+            body, X_BL = on_body(frame.get("link"))
+            frame.set("link", body)
+            frame.attrib.update(_pose_attrs(X_BL.multiply(_pose_of(frame))))
+    for name in sorted(lumped):
+        body, X_BF = on_body(name)
+        ET.SubElement(root, "frame", {"name": name, "link": body, **_pose_attrs(X_BF)})
+    return ET.tostring(root, encoding="unicode"), sorted(lumped)
+
+
+def prepared_urdf(robot: str = "iCubNancy01", *, link_collisions: bool = True,
+                  lump_massless: bool = False) -> PreparedUrdf:
     """The URDF of `robot` with OBJ meshes and repaired inertias, converting
     into the cache on the first call for this icub-models version.
     link_collisions=False drops the links' collision meshes (the feet get
-    their own contact points in robot.py)."""
+    their own contact points in robot.py); lump_massless=True makes the
+    massless geometry-free welded links Drake frames (lump_massless_links:
+    for Drake only, other URDF readers do not know `<frame>`)."""
     src = source_urdf(robot)
     share = src.parents[2]  # .../share/iCub (robots/<name>/model.urdf)
     version = _icub_models_version()
     text = src.read_text()
     digest = hashlib.sha1(text.encode()).hexdigest()[:12]
     root = cache_dir() / f"icub-models-{version}-f{_CACHE_FORMAT}" / "iCub"
-    suffix = "" if link_collisions else "-nocollision"
+    suffix = ("" if link_collisions else "-nocollision") + ("-lumped" if lump_massless else "")
     out_urdf = root / "robots" / robot / f"model-{digest}{suffix}.urdf"
     meshes = sorted(set(_MESH_RE.findall(text)))
     converted = 0
@@ -219,6 +307,8 @@ def prepared_urdf(robot: str = "iCubNancy01", *, link_collisions: bool = True
     fixed_text = _root_link_as_base(fixed_text)
     if not link_collisions:
         fixed_text = _strip_collisions(fixed_text)
+    if lump_massless:
+        fixed_text, _ = lump_massless_links(fixed_text)
     if not out_urdf.is_file():
         _atomic_write_text(out_urdf, fixed_text)
         _atomic_write_text(root / "package.xml", _PACKAGE_XML)

@@ -119,6 +119,10 @@ class RobotConfig:
     joints: dict[str, JointConfig] = field(default_factory=dict)
     feet: FeetConfig = field(default_factory=FeetConfig)
     link_collisions: bool = False
+    # the massless, geometry-free welded links (sensor, DH and skin frames,
+    # the soles) as frames instead of bodies: the same physics, 38 bodies
+    # instead of 60 (mesh_cache.lump_massless_links)
+    lump_massless_links: bool = True
 
 
 def load_robot_config(path: Optional[Path | str] = None, robot: Optional[str] = None
@@ -219,7 +223,8 @@ def AddIcub(plant: MultibodyPlant, scene_graph: Optional[SceneGraph] = None,
     corner contact points on both soles. Call AddGround() for the floor and,
     after plant.Finalize(), IcubModel.from_plant() for the joint data."""
     cfg = config or load_robot_config()
-    prep = prepared_urdf(cfg.robot, link_collisions=cfg.link_collisions)
+    prep = prepared_urdf(cfg.robot, link_collisions=cfg.link_collisions,
+                         lump_massless=cfg.lump_massless_links)
     if prep.inertia_fixes:
         log.info("%s URDF: repaired inertias Drake rejects (%s)", cfg.robot,
                  "; ".join(prep.inertia_fixes))

@@ -32,9 +32,16 @@ class ScenarioError(ValueError):
 
 
 def _default_plant_config() -> MultibodyPlantConfig:
+    """DESIGN's plant: 1 ms SAP, point contact at the sole corners.
+
+    Unsampled output ports: the contact results the monitor reads are those
+    of the step about to be taken from the current state, and the SAP solve
+    they cache is reused by that step instead of being held in extra state
+    (a few percent of the closed loop's wall time, measured in-process)."""
     return MultibodyPlantConfig(
         time_step=0.001, discrete_contact_approximation="sap",
-        contact_model="point", penetration_allowance=0.001)
+        contact_model="point", penetration_allowance=0.001,
+        use_sampled_output_ports=False)
 
 
 def _default_simulator_config() -> SimulatorConfig:

@@ -160,3 +160,100 @@ def test_configured_joint_damping_replaces_the_urdf_placeholder(station):
         jc = icub.config.joints[config_key(name)]
         d = plant.GetJointByName(name).default_damping()
         assert d == (jc.damping if jc.damping >= 0 else 1.0)  # the URDF says 1 everywhere
+
+
+def test_lumping_composes_poses_along_a_chain_of_massless_links():
+    """A massless link under a massless link under a body: both become
+    frames on the body, with the composed poses; a joint below them is
+    re-attached to the body at the composed origin."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    from icub_teleop.mesh_cache import lump_massless_links
+
+    inertial = ('<inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" '
+                'ixz="0" iyz="0"/></inertial>')
+    urdf = f"""<robot name="chain">
+      <link name="a">{inertial}</link>
+      <link name="m1"/>
+      <link name="m2"><inertial><mass value="0"/></inertial></link>
+      <link name="b">{inertial}</link>
+      <link name="seen"><visual><geometry><box size="1 1 1"/></geometry></visual></link>
+      <joint name="w1" type="fixed"><parent link="a"/><child link="m1"/>
+        <origin xyz="0.1 0.2 0.3" rpy="0.3 -0.2 0.1"/></joint>
+      <joint name="w2" type="fixed"><parent link="m1"/><child link="m2"/>
+        <origin xyz="-0.4 0.5 0.0" rpy="0.0 0.7 -0.5"/></joint>
+      <joint name="hinge" type="revolute"><parent link="m2"/><child link="b"/>
+        <origin xyz="0.0 0.0 0.2" rpy="0.1 0.0 0.0"/><axis xyz="0 0 1"/>
+        <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+      <joint name="w3" type="fixed"><parent link="a"/><child link="seen"/></joint>
+    </robot>"""
+    text, names = lump_massless_links(urdf)
+    assert names == ["m1", "m2"]  # `seen` has geometry: it stays a body
+
+    def plant_of(s):
+        p = MultibodyPlant(0.0)
+        from pydrake.multibody.parsing import Parser
+        Parser(p).AddModelsFromString(s, "urdf")
+        p.Finalize()
+        return p
+
+    before, after = plant_of(urdf), plant_of(text)
+    assert after.num_bodies() == before.num_bodies() - 2
+    assert after.num_positions() == before.num_positions()
+    X_am1 = RigidTransform(RollPitchYaw(0.3, -0.2, 0.1), [0.1, 0.2, 0.3])
+    X_m1m2 = RigidTransform(RollPitchYaw(0.0, 0.7, -0.5), [-0.4, 0.5, 0.0])
+    for name, X_expected in (("m1", X_am1), ("m2", X_am1.multiply(X_m1m2))):
+        f = after.GetFrameByName(name)
+        assert f.body().name() == "a"
+        assert np.allclose(f.GetFixedPoseInBodyFrame().GetAsMatrix4(),
+                           X_expected.GetAsMatrix4(), atol=1e-12)
+    rng = np.random.default_rng(3)
+    cb, ca = before.CreateDefaultContext(), after.CreateDefaultContext()
+    for _ in range(5):
+        q = rng.uniform(-1, 1, before.num_positions())
+        before.SetPositions(cb, q)
+        after.SetPositions(ca, q)
+        for name in ("b", "m2", "seen"):
+            Xb = before.GetFrameByName(name).CalcPoseInWorld(cb).GetAsMatrix4()
+            Xa = after.GetFrameByName(name).CalcPoseInWorld(ca).GetAsMatrix4()
+            assert np.allclose(Xa, Xb, atol=1e-12)
+
+
+def test_lumped_icub_has_the_same_dynamics_and_frames_with_fewer_bodies():
+    """iCub with its massless welded links as frames (the default) against
+    the URDF's bodies: same joints, mass, mass matrix, bias, CoM and frame
+    poses at random states."""
+    import dataclasses
+
+    def plant_with(lump: bool):
+        builder = DiagramBuilder()
+        cfg = dataclasses.replace(load_robot_config(), lump_massless_links=lump)
+        return AddIcubStation(builder, _default_plant_config(), cfg).plant
+
+    bodies, lumped = plant_with(False), plant_with(True)
+    assert lumped.num_bodies() < bodies.num_bodies() - 15
+    assert lumped.num_positions() == bodies.num_positions() == 39
+    assert ([lumped.get_joint(j).name() for j in lumped.GetJointIndices()
+             if lumped.get_joint(j).num_velocities()]
+            == [bodies.get_joint(j).name() for j in bodies.GetJointIndices()
+                if bodies.get_joint(j).num_velocities()])
+    frames = ["l_sole", "r_sole", "imu_frame", "l_hand_dh_frame", "r_gripper", "chest_skin_frame"]
+    cb, cl = bodies.CreateDefaultContext(), lumped.CreateDefaultContext()
+    assert lumped.CalcTotalMass(cl) == pytest.approx(bodies.CalcTotalMass(cb), rel=1e-14)
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        q = bodies.GetPositions(cb).copy()
+        q[4:7] = rng.uniform(-0.5, 0.5, 3)
+        q[7:] = rng.uniform(-0.6, 0.6, q.size - 7)
+        v = rng.uniform(-1, 1, bodies.num_velocities())
+        for p, c in ((bodies, cb), (lumped, cl)):
+            p.SetPositions(c, q)
+            p.SetVelocities(c, v)
+        assert np.allclose(lumped.CalcMassMatrix(cl), bodies.CalcMassMatrix(cb), atol=1e-12)
+        assert np.allclose(lumped.CalcBiasTerm(cl), bodies.CalcBiasTerm(cb), atol=1e-10)
+        assert np.allclose(lumped.CalcCenterOfMassPositionInWorld(cl),
+                           bodies.CalcCenterOfMassPositionInWorld(cb), atol=1e-14)
+        for name in frames:
+            assert np.allclose(lumped.GetFrameByName(name).CalcPoseInWorld(cl).GetAsMatrix4(),
+                               bodies.GetFrameByName(name).CalcPoseInWorld(cb).GetAsMatrix4(),
+                               atol=1e-12), name
