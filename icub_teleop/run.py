@@ -263,6 +263,10 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
             summary["simulated_s"] = t_sim
             summary["wall_s"] = wall
             summary["realtime_factor"] = t_sim / wall if wall > 0 else None
+            behind = live_behind_real_time(scenario, summary["realtime_factor"])
+            if behind:
+                summary.setdefault("warnings", []).append(behind)
+                print(f"\nicub-teleop: warning: {behind}", file=sys.stderr, flush=True)
             signals = {}
             if built is not None and simulator is not None:
                 # the signals first: a summary that fails never costs the log
@@ -303,6 +307,27 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
                     pass
             signal.signal(signal.SIGINT, previous_sigint)
     return summary
+
+
+LIVE_BEHIND_RTF = 0.95  # a live run below this real-time factor gets a warning
+
+
+def live_behind_real_time(scenario: Scenario, realtime_factor: Optional[float]
+                          ) -> Optional[str]:
+    """A warning when a live run's simulation fell behind real time, else None.
+
+    The operator moves in real time; a simulation at a real-time factor r < 1
+    receives 1/r seconds of their motion per simulated second, so the robot is
+    asked to move 1/r times faster than they did and lags or cannot follow.
+    A replay is unaffected (it plays the recording in simulated time)."""
+    if not scenario.motion.is_live or realtime_factor is None:
+        return None
+    if not realtime_factor < LIVE_BEHIND_RTF:
+        return None
+    return (f"the live simulation ran at {realtime_factor:.2f}x real time: the operator's "
+            f"motion reached the robot {1.0 / max(realtime_factor, 1e-9):.1f}x faster in "
+            f"simulated time than it was made, and the robot lags it (--kinematic, or a "
+            f"faster machine, keeps up)")
 
 
 def _print_progress(t_sim, t_end, wall, built, simulator):
