@@ -21,6 +21,11 @@ corner points give exactly the sole rectangle as support polygon and a
 well-defined CoP, and are cheap for SAP. Every other link's collision mesh is
 optional (`link_collisions`), with collisions between kinematic neighbours
 (up to two joints apart) filtered out.
+
+Bodies: the URDF's welded links without mass or geometry (sensor, DH and
+skin frames, the soles) are Drake frames on the body they are welded to
+(`lump_massless_links`, on by default): 38 bodies instead of 60, the same
+dynamics, every frame under its own name.
 """
 
 

@@ -21,6 +21,10 @@
 #     absurd: with 0.45-0.65 N m of effort it caps them near 26 deg/s, so
 #     they get 0.02.
 robot: iCubNancy01
+# the welded links without mass or geometry (sensor, DH and skin frames, the
+# soles) as Drake frames instead of bodies: the same physics, 38 bodies
+# instead of 60 (mesh_cache.lump_massless_links); the frames keep their names
+lump_massless_links: true
 joints:
   torso_pitch: {limits_deg: [-20, 70], velocity_limit_deg_s: 60, kp: 800, kd: 10, reflected_inertia: 0.05}
   torso_roll: {limits_deg: [-30, 30], velocity_limit_deg_s: 60, kp: 800, kd: 10, reflected_inertia: 0.05}
