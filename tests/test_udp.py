@@ -17,7 +17,7 @@ import pytest
 
 from icub_teleop.motion import protocol as P
 from icub_teleop.motion.faults import FaultSpec, StreamFaultInjector
-from icub_teleop.motion.udp import MvnReceiver, MvnSender
+from icub_teleop.motion.udp import KernelStampClock, MvnReceiver, MvnSender
 from mvn_stream_helpers import assert_frame_equal, random_motion
 
 REPO = Path(__file__).resolve().parent.parent
@@ -310,3 +310,56 @@ def test_receiver_stop_is_idempotent_and_the_port_is_reusable():
         assert again.port == port
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.close()
+
+
+class _Clocks:
+    """A monotonic clock that advances 1 us per read, and a wall clock
+    `offset` ahead of it; `preempt_next_realtime_s` makes the next wall-clock
+    read happen that much later (the reading thread descheduled between
+    the two reads)."""
+
+    def __init__(self, offset: float) -> None:
+        self.t, self.offset, self.preempt_next_realtime_s = 100.0, offset, 0.0
+
+    def monotonic(self) -> float:
+        self.t += 1e-6
+        return self.t
+
+    def realtime(self) -> float:
+        self.t += self.preempt_next_realtime_s
+        self.preempt_next_realtime_s = 0.0
+        return self.t + self.offset
+
+
+def test_kernel_stamps_stay_in_order_when_the_reader_is_preempted_between_clock_reads():
+    """The receiver's realtime -> monotonic conversion of kernel stamps: a
+    preemption of 0.5 ms between the clock reads that measure the offset
+    (seen under load: a later sample's arrival 0.36 ms before the one
+    before it) moves no arrival by more than a few us, and arrivals come out
+    in order, never later than now; a wall-clock step is followed at the
+    next refresh."""
+    clocks = _Clocks(offset=1.7e9)
+    clock = KernelStampClock(refresh_s=1.0, monotonic=clocks.monotonic,
+                             realtime=clocks.realtime)
+    arrivals, truth = [], []
+    for i in range(3000):  # 3 s of datagrams, 1 ms apart, read 50 us after arrival
+        t_arrival = clocks.t + 1e-3
+        clocks.t = t_arrival + 50e-6
+        if i % 400 == 0:
+            clocks.preempt_next_realtime_s = 5e-4  # inside the next measurement
+        arrivals.append(clock.arrival(t_arrival + clocks.offset, now=clocks.t))
+        truth.append(t_arrival)
+    err = np.abs(np.array(arrivals) - np.array(truth))
+    assert err.max() < 5e-6
+    assert arrivals == sorted(arrivals)
+    # a stamp ahead of now (the wall clock stepped back) is now at the latest;
+    # one behind the last arrival returned is not earlier than it
+    now = clocks.monotonic()
+    assert clock.arrival(now + clocks.offset + 1.0, now) == now
+    assert clock.arrival(now + clocks.offset - 1.0, clocks.monotonic()) == now
+    # the wall clock steps 2 s ahead: followed within refresh_s
+    clocks.offset += 2.0
+    clocks.t += 1.0
+    t_arrival = clocks.t
+    clocks.t += 50e-6
+    assert abs(clock.arrival(t_arrival + clocks.offset, clocks.t) - t_arrival) < 5e-6

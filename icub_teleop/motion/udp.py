@@ -49,6 +49,47 @@ _SO_TIMESTAMPNS = 35
 _TIMESPEC = struct.Struct("qq")
 
 
+class KernelStampClock:
+    """Kernel receive stamps (CLOCK_REALTIME) on time.monotonic(), in order.
+
+    The offset realtime - monotonic is measured from the tightest of a few
+    (monotonic, time, monotonic) brackets and refreshed every `refresh_s`
+    (so a step of the wall clock is followed within it), not per datagram:
+    a thread preempted between the two clock reads of a per-datagram offset
+    (seen under load: 0.36 ms) made a later datagram's arrival earlier than
+    the one before it. Converted stamps are never later than now and never
+    earlier than the last one returned."""
+
+    TRIES = 3
+
+    def __init__(self, refresh_s: float = 1.0, monotonic=time.monotonic,
+                 realtime=time.time) -> None:
+        self.refresh_s = float(refresh_s)
+        self._monotonic, self._realtime = monotonic, realtime
+        self._offset = 0.0
+        self._measured_at = -math.inf
+        self._last = -math.inf
+
+    def _measure(self) -> None:
+        best = math.inf
+        for _ in range(self.TRIES):
+            m0 = self._monotonic()
+            r = self._realtime()
+            m1 = self._monotonic()
+            if m1 - m0 < best:
+                best, self._offset = m1 - m0, r - 0.5 * (m0 + m1)
+        self._measured_at = m1
+
+    def arrival(self, stamp_realtime_s: float, now: float) -> float:
+        """The monotonic arrival [s] of a datagram stamped stamp_realtime_s
+        [s, CLOCK_REALTIME] and read at now [s, monotonic]."""
+        if now - self._measured_at >= self.refresh_s:
+            self._measure()
+        t = min(now, max(stamp_realtime_s - self._offset, self._last))
+        self._last = t
+        return t
+
+
 class DatagramHook(Protocol):
     """Called with the datagrams of one sample and the stream time [s];
     returns the datagrams to send now. May have `flush() -> list[bytes]`."""
@@ -104,6 +145,7 @@ class MvnReceiver:
             except OSError:
                 pass  # the system's maximum applies
             self._kernel_stamps = False
+            self._stamp_clock = KernelStampClock()
             if sys.platform.startswith("linux"):
                 try:
                     sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
@@ -162,8 +204,7 @@ class MvnReceiver:
             if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and \
                     len(payload) >= _TIMESPEC.size:
                 sec, nsec = _TIMESPEC.unpack_from(payload)
-                # realtime -> monotonic; never later than now (clock steps)
-                return data, min(now, sec + nsec * 1e-9 - (time.time() - now))
+                return data, self._stamp_clock.arrival(sec + nsec * 1e-9, now)
         return data, now
 
     def _run(self) -> None:
