@@ -272,3 +272,39 @@ def test_repeated_time(meri_text, tmp_path):
 
 def test_missing_file(tmp_path):
     raises_naming(tmp_path / "absent.mvnx", "no such")
+
+
+def test_the_consistency_check_in_chunks_equals_the_whole_take_and_keeps_nan():
+    """The reader checks orientations against joint angles chunk by chunk
+    (bounded memory on long takes): the same largest difference as over all
+    frames at once, for any chunk size, and a NaN in a later chunk is not
+    lost."""
+    from icub_teleop.motion.mvnx import _consistency_deg
+
+    rng = np.random.default_rng(5)
+    quat = rng.normal(size=(101, NUM_SEGMENTS, 4))
+    quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+    ja = joint_angles_from_orientations(quat) + rng.normal(scale=0.01, size=(101, NUM_JOINTS, 3))
+    d = joint_angles_from_orientations(quat) - ja
+    whole = float(np.degrees(np.max(np.abs((d + np.pi) % (2 * np.pi) - np.pi))))
+    for chunk in (1, 7, 100, 101, 2048):
+        assert _consistency_deg(quat, ja, chunk=chunk) == whole
+    ja[97, 3, 1] = np.nan
+    assert np.isnan(_consistency_deg(quat, ja, chunk=10))
+
+
+def test_frame_rows_grow_past_their_capacity_and_trim_to_the_frames_read():
+    from icub_teleop.motion.mvnx import _Rows
+
+    rows = _Rows(capacity=4)
+    for i in range(11):
+        rows.append(np.array([i, 2.0 * i]))
+    a = rows.array()
+    assert a.shape == (11, 2) and np.array_equal(a[:, 0], np.arange(11))
+    absent = _Rows(capacity=2)  # a field first absent, then present
+    absent.append(None)
+    absent.append(np.array([1.0]))
+    absent.append(None)
+    assert absent.present == [False, True, False] and absent.any()
+    b = absent.array()
+    assert b.shape == (3, 1) and b[1, 0] == 1.0 and np.isnan(b[[0, 2], 0]).all()

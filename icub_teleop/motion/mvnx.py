@@ -75,6 +75,46 @@ def ground_height(p_WS: np.ndarray) -> float:
     return float(np.min(p_WS[_FOOT_IDX, 2]))
 
 
+class _Rows:
+    """Rows of one frame field, appended into a buffer that doubles (the
+    frame count is not known before the end of the file): a 10 min take
+    held as one array instead of 144000 small ones. None rows (the field
+    absent from a frame) are counted in `missing`."""
+
+    def __init__(self, capacity: int = 1024) -> None:
+        self._buf: Optional[np.ndarray] = None
+        self._capacity = capacity
+        self.n = 0
+        self.present: list[bool] = []
+
+    def append(self, row: Optional[np.ndarray]) -> None:
+        self.present.append(row is not None)
+        if row is None:
+            if self._buf is not None:
+                self._grow()
+                self._buf[self.n] = np.nan
+            self.n += 1
+            return
+        if self._buf is None:
+            self._buf = np.full((max(self._capacity, self.n + 1), row.size), np.nan)
+        self._grow()
+        self._buf[self.n] = row
+        self.n += 1
+
+    def _grow(self) -> None:
+        if self.n >= self._buf.shape[0]:
+            self._buf.resize((2 * self._buf.shape[0], self._buf.shape[1]), refcheck=False)
+
+    def any(self) -> bool:
+        return any(self.present)
+
+    def array(self) -> np.ndarray:
+        """(n, row size): the rows, the buffer trimmed in place (and released)."""
+        buf, self._buf = self._buf, None
+        buf.resize((self.n, buf.shape[1]), refcheck=False)
+        return buf
+
+
 def _local(tag: str) -> str:
     return tag.rsplit("}", 1)[-1]
 
@@ -142,7 +182,7 @@ def read_mvnx(path: PathLike) -> HumanMotion:
     calib_attrs: dict[str, dict[str, str]] = {}
     times: list[float] = []
     indices: list[int] = []
-    fields: dict[str, list[np.ndarray]] = {k: [] for k in _NORMAL_FIELDS}
+    fields: dict[str, _Rows] = {k: _Rows() for k in _NORMAL_FIELDS}
     frame_rate: Optional[float] = None
     ground_attr: Optional[str] = None
     skipped_types: dict[str, int] = {}
@@ -253,19 +293,25 @@ def read_mvnx(path: PathLike) -> HumanMotion:
         frame_rate = 1000.0 / float(np.median(dt))
         info["note_rate"] = "no frameRate attribute: rate from the median time step"
     n = k
-    quat = np.stack(fields["orientation"]).reshape(n, n_seg, 4)[:, seg_order]
-    p_WS = np.stack(fields["position"]).reshape(n, n_seg, 3)[:, seg_order]
-    ja = np.radians(np.stack(fields["jointAngle"]).reshape(n, n_joint, 3)[:, joint_order])
-    com = np.stack(fields["centerOfMass"]).reshape(n, 3)
+
+    def reordered(a: np.ndarray, order: np.ndarray) -> np.ndarray:
+        return a if np.array_equal(order, np.arange(order.size)) else a[:, order]
+
+    quat = reordered(fields.pop("orientation").array().reshape(n, n_seg, 4), seg_order)
+    p_WS = reordered(fields.pop("position").array().reshape(n, n_seg, 3), seg_order)
+    ja = reordered(fields.pop("jointAngle").array().reshape(n, n_joint, 3), joint_order)
+    np.radians(ja, out=ja)
+    com = fields.pop("centerOfMass").array().reshape(n, 3)
     contacts = None
-    have_fc = [f is not None for f in fields["footContacts"]]
-    if any(have_fc):
+    fc_rows = fields.pop("footContacts")
+    have_fc = fc_rows.present
+    if fc_rows.any():
         if not all(have_fc):
             i = have_fc.index(False)
             raise MotionDataError(
                 f"{path}: normal frame index={indices[i]} has no footContacts"
                 f" while other frames have them")
-        fc = np.stack(fields["footContacts"]) > 0.5
+        fc = fc_rows.array() > 0.5
         if contact_labels:
             labels = [lab for _, lab in sorted(contact_labels)]
             fc_order = _order(path, "foot contact points", labels, FOOT_CONTACT_NAMES, {})
@@ -381,11 +427,16 @@ def _calibration(calib: dict, attrs: dict, seg_order: np.ndarray, joint_order: n
     return CalibrationFrame(kind=kind, p_WS=p, quat_WS=q, pelvis_height=h, joint_angles=ja)
 
 
-def _consistency_deg(quat: np.ndarray, ja: np.ndarray) -> float:
-    """Largest |joint_angles_from_orientations(quat) - ja| [deg], wrapped."""
-    d = joint_angles_from_orientations(quat) - ja
-    d = (d + np.pi) % (2 * np.pi) - np.pi
-    return float(np.degrees(np.max(np.abs(d))))
+def _consistency_deg(quat: np.ndarray, ja: np.ndarray, chunk: int = 2048) -> float:
+    """Largest |joint_angles_from_orientations(quat) - ja| [deg], wrapped; in
+    chunks of frames (over a whole 10 min take at once its rotation
+    matrices and temporaries took ~1 GB)."""
+    worst = np.float64(0.0)
+    for i in range(0, len(quat), chunk):
+        d = joint_angles_from_orientations(quat[i:i + chunk]) - ja[i:i + chunk]
+        d = (d + np.pi) % (2 * np.pi) - np.pi
+        worst = np.maximum(worst, np.max(np.abs(d)))  # a NaN anywhere stays NaN
+    return float(np.degrees(worst))
 
 
 # ----------------------------------------------------------------- writer
