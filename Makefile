@@ -16,8 +16,10 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/icub-teleop run squat
 
+# two workers: CI has 2 cores, and the suite is CPU-bound (the timing-
+# sensitive live tests adapt to the speed they measure)
 test: $(STAMP)
-	$(VENV)/bin/pytest -q
+	$(VENV)/bin/pytest -q -n 2 --dist worksteal
 
 bench: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[test,bench]'
