@@ -215,12 +215,13 @@ def lump_massless_links(urdf_text: str) -> tuple[str, list[str]]:
     stays (its pose composed along the chain), re-attaching the joints
     below it. (text, names of the links made frames).
 
-    iCub's URDF has 20 such links (sensor, DH and skin frames, the soles);
-    as bodies they made 60 bodies for 39 positions, and each step of the
-    plant walked all of them. A massless, geometry-free welded body adds
-    nothing to the dynamics, so the physics is the same (tests/test_robot.py
-    compares mass matrices, CoM and frame poses), at ~0.93x the time per
-    step. Frames keep their names: `plant.GetFrameByName("l_sole")` works
+    Without link collisions iCub's URDF has 22 such links (sensor, DH and
+    skin frames, the soles): as bodies they made 60 bodies for 39 positions,
+    and each step of the plant walked all of them. A massless, geometry-free
+    welded body adds nothing to the dynamics, so the physics is the same
+    (tests/test_robot.py compares mass matrices, CoM and frame poses); in a
+    one-off in-process A/B the stand scenario took 0.91x the wall time, the
+    squat 0.93x (README, What was optimised). Frames keep their names: `plant.GetFrameByName("l_sole")` works
     as before, and `.body()` is the foot."""
     import xml.etree.ElementTree as ET
 

@@ -37,7 +37,7 @@ def _default_plant_config() -> MultibodyPlantConfig:
     Unsampled output ports: the contact results the monitor reads are those
     of the step about to be taken from the current state, and the SAP solve
     they cache is reused by that step instead of being held in extra state
-    (a few percent of the closed loop's wall time, measured in-process)."""
+    (the squat 0.97-1.00x the wall time in one-off in-process A/B runs)."""
     return MultibodyPlantConfig(
         time_step=0.001, discrete_contact_approximation="sap",
         contact_model="point", penetration_allowance=0.001,

@@ -38,9 +38,9 @@ def test_streamed_squat_is_followed_live(tmp_path):
     # 6 s squat in 1.6 simulated s), which no robot follows; the run warns
     # of it (below). So that this test checks following a live stream and
     # not the machine's speed, the operator squats slower by what the
-    # replay just measured here (the live run is ~15 % slower than the
-    # replay: its latch decodes the datagrams), and the run lasts long
-    # enough to see the whole squat.
+    # replay just measured here, with a margin (the live run can be slower
+    # than the replay: its latch decodes the datagrams; 0.85x in one run),
+    # and the run lasts long enough to see the whole squat.
     speed = min(1.0, 0.6 * replay["realtime_factor"])
     duration_s = 3.0 + 1.4 * replay["simulated_s"]
     port = _free_udp_port()

@@ -78,8 +78,8 @@ def ground_height(p_WS: np.ndarray) -> float:
 class _Rows:
     """Rows of one frame field, appended into a buffer that doubles (the
     frame count is not known before the end of the file): a 10 min take
-    held as one array instead of 144000 small ones. None rows (the field
-    absent from a frame) are counted in `missing`."""
+    held as one array instead of 144000 small ones. A None row (the field
+    absent from a frame) is a NaN row, marked False in `present`."""
 
     def __init__(self, capacity: int = 1024) -> None:
         self._buf: Optional[np.ndarray] = None
