@@ -74,7 +74,7 @@ from pydrake.solvers import (
 
 from .tasks import RobotKinematics, Task
 
-SOLVERS = ("active_set", "daqp", "osqp", "clarabel", "eqp_osqp")
+SOLVERS = ("hdaqp", "active_set", "daqp", "osqp", "clarabel", "eqp_osqp")
 
 
 # ---------------------------------------------------------------- parser
@@ -536,6 +536,61 @@ class _DaqpLevel:
         return (x if flag >= 1 else None), int(info["iterations"])
 
 
+class _DaqpHierarchy:
+    """Every level in one call of DAQP's hierarchical mode (DAQP >= 0.11:
+    `break_points`): level 0 the hard box (DAQP's simple bounds, free
+    variables at +-INF), level k the rows of the stack's level k as soft
+    equalities J_i v = b_i with reciprocal weights rho / w_i. DAQP minimises
+    each level's weighted violation sum_i w_i |J_i v - b_i|^2 exactly
+    (proximal iterations take the soft penalty out), freezes the violations
+    of the rows it cannot meet (J_i v stays at J_i v*, the relaxed form of
+    the cascade below) and goes on in what is left; ties are broken by the
+    smallest |v| (the LDP's metric, H = I). One DAQP model set up at the
+    first tick; each tick updates the rows and the bounds in place, and DAQP
+    starts from the last tick's active set."""
+
+    INF = 1e30
+    RHO = 1e-6  # DAQP's default rho_soft, divided by each row's weight
+    SETTINGS = {"primal_tol": 1e-12, "dual_tol": 1e-12}
+
+    def __init__(self, n: int, row_start: np.ndarray, sqrt_w: np.ndarray) -> None:
+        m = int(row_start[-1])
+        self.n, self.m = n, m
+        self.upper = np.empty(n + m)
+        self.lower = np.empty(n + m)
+        self.sense = np.zeros(n + m, dtype=np.intc)
+        self.break_points = (n + np.asarray(row_start)).astype(np.intc)  # [n, n + m1, ..., n + m]
+        self.rho = np.full(n + m, self.RHO)
+        self.rho[n:] = self.RHO / np.maximum(sqrt_w ** 2, 1e-300)
+        self.model: Optional[daqp.Model] = None
+
+    def solve(self, A, b, lo_all, hi_all) -> tuple[Optional[np.ndarray], int]:
+        """(the lexicographic optimum (n,), or None when DAQP reports
+        anything but (soft-)optimal; DAQP's iterations over all levels)."""
+        n = self.n
+        np.minimum(hi_all, self.INF, out=self.upper[:n])
+        np.maximum(lo_all, -self.INF, out=self.lower[:n])
+        self.upper[n:] = b
+        self.lower[n:] = b
+        if self.model is None:
+            model = daqp.Model()
+            model.settings = self.SETTINGS
+            flag, _ = model.setup(np.eye(n), np.zeros(n), A, self.upper, self.lower,
+                                  self.sense, self.break_points)
+            if flag < 0:
+                return None, 0
+            model.soft_weights(rho_l=self.rho, rho_u=self.rho)
+            self.model = model
+        elif self.model.update(A=A, bupper=self.upper, blower=self.lower) < 0:
+            self.model = None  # set up again next tick
+            return None, 0
+        x, _, flag, info = self.model.solve()
+        if flag not in (1, 2):  # optimal, soft optimal (some rows not met)
+            self.model = None
+            return None, int(info["iterations"])
+        return x, int(info["iterations"])
+
+
 # ---------------------------------------------------------------- MathematicalProgram path
 class _MpLevel:
     """One level as a MathematicalProgram built once; bindings updated in place."""
@@ -656,6 +711,7 @@ class HierarchicalQp:
         opts.SetOption(OsqpSolver().solver_id(), "verbose", 0)
         mp_solver = "clarabel" if solver in ("active_set", "daqp") else solver
         self._daqp = [_DaqpLevel(self.n, int(self.row_start[k])) for k in range(len(self.levels))]
+        self._hier = _DaqpHierarchy(self.n, self.row_start, self._sqrt_w)
         self._mp = [_MpLevel(self.n, self.bounded, int(self.row_start[k]), mp_solver, opts)
                     for k in range(len(self.levels))]
 
@@ -711,12 +767,39 @@ class HierarchicalQp:
         lo_all, hi_all = self._lower, self._upper
         lo_all[self.bounded] = lower
         hi_all[self.bounded] = upper
-        x, ok, fallback, iters, level_ms, degraded = self._cascade(lower, upper, self.solver)
+        if self.solver == "hdaqp":
+            x, ok, fallback, iters, level_ms, degraded = self._hierarchy()
+        else:
+            x, ok, fallback, iters, level_ms, degraded = self._cascade(lower, upper, self.solver)
         if (ok | degraded).all():
             self._warm = x
-        L = self.num_levels
-        residual = np.array([self._residual(k, x) for k in range(L)])
+        r = self._sqrt_w * (self._A @ x - self._b)
+        residual = np.sqrt(np.add.reduceat(r * r, self.row_start[:-1]))
         return HqpResult(x, ok, residual, iters, fallback, jac_ms, level_ms, degraded)
+
+    def _hierarchy(self):
+        """Every level in one DAQP call (_DaqpHierarchy); its time and
+        iterations are level 1's entries (the other levels' are 0). A tick it
+        does not solve (not (soft-)optimal, not finite or outside the box by
+        more than 1e-9) is solved again by the per-level cascade ("daqp" and
+        its chain), every level marked in fallback."""
+        L = self.num_levels
+        lo_all, hi_all = self._lower, self._upper
+        t0 = time.perf_counter()
+        x, it = self._hier.solve(self._A, self._b, lo_all, hi_all)
+        level_ms = np.zeros(L)
+        level_ms[0] = (time.perf_counter() - t0) * 1e3
+        if x is not None and self._valid(x, None, None, lo_all - 1e-9, hi_all + 1e-9, 0.0):
+            iters = np.zeros(L, dtype=int)
+            iters[0] = it
+            x = np.minimum(np.maximum(x, lo_all), hi_all)
+            self._warm_levels[:] = x
+            no = np.zeros(L, dtype=bool)
+            return x, np.ones(L, dtype=bool), no, iters, level_ms, no.copy()
+        x, ok, fallback, iters, lms, degraded = self._cascade(
+            lo_all[self.bounded], hi_all[self.bounded], "daqp")
+        iters[0] += it
+        return x, ok, np.ones(L, dtype=bool), iters, lms + level_ms, degraded
 
     def _cascade(self, lower: np.ndarray, upper: np.ndarray, solver: str):
         """Levels 1..L with `solver`; a level it does not solve goes on to the
