@@ -296,10 +296,14 @@ def main(argv=None) -> int:
                   f"{r['max_limit_violation'][1]:.1e} rad/s)")
             print(header)
             print(_row("controller tick (LeafSystem update)", r["tick_ms"]))
-            print(_row("HQP: Jacobians + both levels", r["hqp_ms"]))
+            L = len(r["levels_ms"])
+            print(_row(f"HQP: Jacobians + {L} levels", r["hqp_ms"]))
             print(_row("  task Jacobians and errors", r["jacobians_ms"]))
-            for i, st in enumerate(r["levels_ms"]):
-                print(_row(f"  level {i + 1} solve", st))
+            if solver == "hdaqp":  # one DAQP call for every level: its time is level 1's
+                print(_row(f"  all {L} levels, one DAQP call", r["levels_ms"][0]))
+            else:
+                for i, st in enumerate(r["levels_ms"]):
+                    print(_row(f"  level {i + 1} solve", st))
         for b in backends:
             r = run_pink(args.ticks, b, overshoot)
             res["pink"].append(r)
@@ -313,7 +317,7 @@ def main(argv=None) -> int:
             print(_row("  solve_ik", r["solve_ik_ms"]))
         if res["ours"] and res["pink"]:
             res["ratio"] = {}
-            print("ratio ours/pink, median tick (ours: the whole LeafSystem tick, two levels):")
+            print("ratio ours/pink, median tick (ours: the whole LeafSystem tick, shipped stack):")
             for o in res["ours"]:
                 for pk in res["pink"]:
                     ratio = o["tick_ms"]["median"] / pk["tick_ms"]["median"]

@@ -112,11 +112,15 @@ def run(quick: bool = False) -> dict:
         rows.append(dict(group="1 controller tick", figure=f"  {name}: tick, thread CPU time",
                          unit="ms", **_dist(c["tick_cpu_ms"]),
                          note="wall p99 - CPU p99 = preemption by other jobs"))
-        for stage in ("mapper_ms", "zmp_ms", "controller_ms", "jacobian_ms",
-                      *[f"level{i + 1}_ms" for i in range(L)]):
+        # hdaqp solves every level in one call, timed as level 1
+        one_call = L > 1 and all(c[f"level{i + 1}_ms"]["p90"] == 0.0 for i in range(1, L))
+        levels = ["level1_ms"] if one_call else [f"level{i + 1}_ms" for i in range(L)]
+        for stage in ("mapper_ms", "zmp_ms", "controller_ms", "jacobian_ms", *levels):
             label = {"mapper_ms": "mapper", "zmp_ms": "ZMP (CoM, polygon, QP)",
                      "controller_ms": "controller (refs + HQP + integrate)",
-                     "jacobian_ms": "  task Jacobians/errors"}.get(stage, f"  HQP level {stage[5]}")
+                     "jacobian_ms": "  task Jacobians/errors"}.get(
+                         stage, f"  HQP, all {L} levels (one DAQP call)" if one_call
+                         else f"  HQP level {stage[5]}")
             rows.append(dict(group="1 controller tick", figure=f"  {name}: {label}", unit="ms",
                              **_dist(c[stage])))
         ours = details["ik"][name]["tick_ms"]

@@ -143,7 +143,7 @@ class DifferentialIkConfig:
     damping: float = 1e-4  # weight of |v|^2 on every level
     joint_limit_gain: float = 0.05  # fraction of the distance to a limit per tick, (0, 1]
     integration: str = "open_loop"  # IntegrationMode value
-    solver: str = "daqp"  # one of hqp.SOLVERS
+    solver: str = "hdaqp"  # one of hqp.SOLVERS
     velocity_feedforward: bool = True  # v_cmd = the solved joint speeds (else 0)
 
     def integration_mode(self) -> IntegrationMode:

@@ -18,19 +18,27 @@ tasks.JointLimits). Within a level the tasks add with their weights (soft
 priority); `/` between levels is the strict (hard) priority.
 
 Solvers (`solver=`), all on the same problem:
-- "active_set" (default) is described below; first the faster option.
+- "hdaqp" (models/controller.yaml's): every level in one call of DAQP's
+  hierarchical mode (DAQP >= 0.11, `break_points`; _DaqpHierarchy). Each
+  level's weighted least squares is solved exactly (no damping inside the
+  levels; ties broken by the smallest |v|), the rows a level cannot meet
+  keep their achieved J_l v, as above. The limit of this cascade as the
+  damping goes to 0: the same velocities to 1e-6 as "active_set" with a
+  damping of 1e-9 along motions inside and past the joint ranges (tests).
+  One call instead of the per-level Python (forming each level's H and g,
+  checking each answer): 0.71x the controller tick of "daqp" with the
+  shipped three levels, 0.83x with the paper's two (in-process A/B). Known
+  limit: on degenerate random problems (every joint's reference 1 rad past
+  its range, feed-forwards 10x the speed limits) it stops at a feasible
+  point of the last level up to 0.4 % above that level's optimum, which
+  point depending on its start; the levels above and the limits hold. A
+  tick it does not solve goes to the per-level "daqp" chain (fallback).
 - "daqp": DAQP (Arnstrom, Bemporad, Axehill 2022), a dual active-set method
-  in C, on the level as one QP (the box as simple bounds, the higher levels'
-  rows as equalities); ~17 us per level against ~90 us, the same optimum
-  (to ~5e-7 relative along flat directions) on 23040 levels captured from
-  real motions. Not the default: DAQP reports degenerate levels (more active
-  bounds plus equalities than variables, e.g. the legs at their limits
-  under the feet rows) infeasible. Then the whole tick is solved again with
-  "active_set" from level 1 (counted as fallbacks), but after a stretch of
-  DAQP ticks the active set starts without its own recent working sets, and
-  on such faces its null-space solve can miss the 1e-8 equality check
-  (Hypothesis found ticks held that way). Making DAQP robust there (its
-  active set as the guess, or the dependent rows removed) is open work.
+  in C, per level as one QP (the box as simple bounds, the higher levels'
+  rows as equalities), with the damping. DAQP reports some degenerate levels
+  (more active bounds plus equalities than variables, e.g. the legs at
+  their limits under the feet rows) infeasible; such a level is solved by
+  "active_set" from the level above's optimum (counted as a fallback).
 - "active_set": an exact active-set method on the box plus the
   equalities (`solve_box_eq_qp`). Each level first tries the previous
   tick's working set (one KKT solve; accepted only if it satisfies the KKT

@@ -33,10 +33,14 @@ stack_blend_s: 1.0         # a task a stack switch adds blends in over this [s] 
 damping: 1.0e-4            # weight of |v|^2 on every level
 joint_limit_gain: 0.05     # a tick may cover at most this fraction of the way to a limit (80 ms time constant: no jerk at a limit)
 integration: open_loop     # open_loop (own configuration) | measured (from plant_state)
-# daqp: the DAQP dual active-set solver per level; a level it reports
-# infeasible (degenerate: legs at their limits under the feet rows) is solved
-# by the exact active set (active_set) from the level above's optimum.
-solver: daqp               # daqp | active_set | osqp | clarabel | eqp_osqp (benchmarks/bench_controller.py)
+# hdaqp: every level in one call of DAQP's hierarchical mode (each level's
+# weighted least squares exact, ties broken by the smallest |v|; `damping`
+# then only acts in its fallback); 0.71x the whole tick of `daqp` with this
+# stack, 0.83x with the paper's (in-process A/B, README Performance). A tick
+# it does not solve goes to daqp, the DAQP dual active-set solver level by
+# level with the damping; a level DAQP reports infeasible (degenerate: legs
+# at their limits under the feet rows) to the exact active set (active_set).
+solver: hdaqp              # hdaqp | daqp | active_set | osqp | clarabel | eqp_osqp (benchmarks/bench_controller.py)
 velocity_feedforward: true # v_cmd = solved joint speeds, for the PD's damping term
 tasks:
   # feet: each sole held at its pose at the controller's initialization (6D, world)

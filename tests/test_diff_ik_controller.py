@@ -80,7 +80,7 @@ def test_controller_yaml_is_the_papers_stack_with_the_com_first():
     assert cfg.stack == BALANCE_FIRST_STACK
     assert PAPER_STACK.replace("com + ", "") == cfg.stack.replace("com / ", "")
     assert cfg.period_s == 0.004
-    assert cfg.integration == "open_loop" and cfg.solver == "daqp"
+    assert cfg.integration == "open_loop" and cfg.solver == "hdaqp"
     assert cfg.tasks["lFoot"].frame == "l_sole" and cfg.tasks["rFoot"].frame == "r_sole"
     assert cfg.tasks["com"].rows == ["x", "y"]
     assert cfg.tasks["base"].rows == ["height", "roll", "pitch", "yaw"]
