@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-from pydrake.math import RollPitchYaw, RotationMatrix
+from pydrake.math import RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, JacobianWrtVariable
 
@@ -42,20 +42,20 @@ BASE_ROWS = ("height", "roll", "pitch", "yaw")  # v_WB.z, then w_WB (world)
 # ---------------------------------------------------------------- rotations
 def rotation_log(R: np.ndarray) -> np.ndarray:
     """Rotation vector (axis * angle [rad]) of a rotation matrix, angle in [0, pi]."""
-    # on Python floats: the same IEEE operations as on numpy scalars, without
-    # their per-operation overhead (a 3x3 matrix is too small for arrays)
+    # on Python floats (math): the same IEEE operations as on numpy scalars,
+    # without their per-operation overhead (a 3x3 matrix is too small for arrays)
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
     c = 0.5 * (r00 + r11 + r22 - 1.0)
     wx, wy, wz = r21 - r12, r02 - r20, r10 - r01
-    w = np.array([wx, wy, wz])
-    angle = float(np.arctan2(0.5 * math.sqrt(w.dot(w)), c))  # |w| as np.linalg.norm
+    angle = math.atan2(0.5 * math.sqrt(wx * wx + wy * wy + wz * wz), c)
     if angle < 1e-6:
         k = 0.5 * (1.0 + angle * angle / 6.0)
         return np.array([k * wx, k * wy, k * wz])
-    if np.pi - angle > 1e-4:
-        k = angle / (2.0 * float(np.sin(angle)))
+    if math.pi - angle > 1e-4:
+        k = angle / (2.0 * math.sin(angle))
         return np.array([k * wx, k * wy, k * wz])
     # near pi: sym((R + I) / 2) = a a^T + O((pi - angle)^2); axis from its largest diagonal
+    w = np.array([wx, wy, wz])
     B = 0.25 * (R + R.T) + 0.5 * np.eye(3)
     k = int(np.argmax(np.diag(B)))
     a = B[:, k] / np.sqrt(max(B[k, k], 1e-300))
@@ -101,8 +101,13 @@ def rotation_to_quat(R: np.ndarray) -> np.ndarray:
 
 
 def rpy_to_rotation(rpy: np.ndarray) -> np.ndarray:
-    """R_WB of Drake's RollPitchYaw(roll, pitch, yaw) [rad] (extrinsic X-Y-Z)."""
-    return RollPitchYaw(np.asarray(rpy, dtype=float)).ToRotationMatrix().matrix()
+    """R_WB of Drake's RollPitchYaw(roll, pitch, yaw) [rad] (extrinsic X-Y-Z):
+    Rz(yaw) Ry(pitch) Rx(roll), on Python floats (tests compare it with Drake's)."""
+    r, p, y = (float(a) for a in rpy)
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
 
 
 # ---------------------------------------------------------------- kinematics
@@ -141,6 +146,8 @@ class RobotKinematics:
                                + self.v_columns[None, :])
         self._zero = np.zeros(3)
         self.q = plant.GetPositions(self.context).copy()
+        self._q_joints = self.q.take(self.joint_q_index)
+        self._q_joints.setflags(write=False)
         self._cache: dict = {}
 
     def frame(self, name: str) -> Frame:
@@ -151,13 +158,15 @@ class RobotKinematics:
         self.q = np.array(q, dtype=float)
         self.plant.SetPositions(self.context, self.q)
         self._cache.clear()
+        self._q_joints = self.q.take(self.joint_q_index)
+        self._q_joints.setflags(write=False)
 
     def joint_positions(self) -> np.ndarray:
-        """(32,) joint angles [rad] in JOINT_NAMES order."""
-        return self.q[self.joint_q_index]
+        """(32,) joint angles [rad] in JOINT_NAMES order (read-only, for this configuration)."""
+        return self._q_joints
 
     def _columns(self, J: np.ndarray) -> np.ndarray:
-        return J if self._all_columns else J[:, self.v_columns]
+        return J if self._all_columns else J.take(self.v_columns, axis=1)
 
     def frame_jacobian(self, frame: Frame) -> np.ndarray:
         """(6, 38) spatial velocity Jacobian of `frame`'s origin in world, rows w then v."""
@@ -422,7 +431,7 @@ class PostureTask(Task):
         self.set_reference(kin.joint_positions())
 
     def evaluate(self, kin: RobotKinematics) -> tuple[np.ndarray, np.ndarray]:
-        return self._J, self.q_ref - kin.joint_positions()[self.joint_indices]
+        return self._J, self.q_ref - kin.joint_positions().take(self.joint_indices)
 
 
 # ---------------------------------------------------------------- limits

@@ -204,3 +204,14 @@ def test_task_arguments_are_checked(kin):
                     gain=1.0).set_reference(np.zeros(5))
     with pytest.raises(ValueError, match="(q_lower < q_upper|gain)"):
         JointLimits(np.zeros(3), np.ones(3), np.ones(3), gain=1.5)
+
+
+def test_rpy_to_rotation_is_drakes_roll_pitch_yaw():
+    """The closed form Rz(yaw) Ry(pitch) Rx(roll) equals Drake's
+    RollPitchYaw(...).ToRotationMatrix() over the whole angle ranges."""
+    from icub_teleop.tasks import rpy_to_rotation
+
+    rng = np.random.default_rng(2)
+    for rpy in [*rng.uniform(-np.pi, np.pi, (50, 3)), np.zeros(3), [0.0, np.pi / 2, 0.0]]:
+        np.testing.assert_allclose(rpy_to_rotation(np.asarray(rpy)),
+                                   RollPitchYaw(rpy).ToRotationMatrix().matrix(), atol=1e-15)
