@@ -18,8 +18,9 @@ QP: soles 6D, CoM xy, base height + orientation, posture of head, torso and
 arms; the level-1 tasks weighted 1000x; same gains (pink gain = K dt), same
 damping, the same commanded joint ranges and speed limits, configuration
 limit gain 0.5 (pink's default, also ours); solve_ik with each available
-qpsolvers backend. Its tick: configuration.update (forward kinematics +
-Jacobians) + solve_ik + integrate.
+qpsolvers backend. Its tick: the posture target set from the new reference
+(as ours sets its references from its inputs) + configuration.update
+(forward kinematics + Jacobians) + solve_ik + integrate.
 
     .venv/bin/python benchmarks/bench_controller.py [--ticks 2000] [--json out.json]
 """
@@ -228,10 +229,10 @@ def run_pink(ticks: int, backend: str, overshoot: float = 0.0) -> dict:
     tick, fk, solve, viol = [], [], [], []
     for k in range(ticks):
         qr, _ = ref.at(k * dt)
+        t0 = time.perf_counter()  # from the new reference, as our tick starts from its inputs
         target = conf.q.copy()
         target[jq] = qr
         posture.set_target(target)
-        t0 = time.perf_counter()
         conf.update(q)
         t1 = time.perf_counter()
         v = pink.solve_ik(conf, tasks, dt, solver=backend, damping=cfg.damping,
@@ -312,8 +313,8 @@ def main(argv=None) -> int:
                   f"by at most {r['max_limit_violation'][0]:.1e} rad, "
                   f"{r['max_limit_violation'][1]:.1e} rad/s)")
             print(header)
-            print(_row("tick (update + solve_ik + integrate)", r["tick_ms"]))
-            print(_row("  forward kinematics + Jacobians", r["fk_jacobians_ms"]))
+            print(_row("tick (target+update+solve_ik+integrate)", r["tick_ms"]))
+            print(_row("  target, forward kinematics, Jacobians", r["fk_jacobians_ms"]))
             print(_row("  solve_ik", r["solve_ik_ms"]))
         if res["ours"] and res["pink"]:
             res["ratio"] = {}
