@@ -790,11 +790,16 @@ class HierarchicalQp:
         iterations are level 1's entries (the other levels' are 0). A tick it
         does not solve (not (soft-)optimal, not finite or outside the box by
         more than 1e-9) is solved again by the per-level cascade ("daqp" and
-        its chain), every level marked in fallback."""
+        its chain), every level marked in fallback; so is a tick with rows
+        that are not finite (DAQP returned a solution "for" those, as if
+        met), where the cascade keeps the level above's optimum."""
         L = self.num_levels
         lo_all, hi_all = self._lower, self._upper
         t0 = time.perf_counter()
-        x, it = self._hier.solve(self._A, self._b, lo_all, hi_all)
+        if np.isfinite(self._b).all() and np.isfinite(self._A).all():
+            x, it = self._hier.solve(self._A, self._b, lo_all, hi_all)
+        else:
+            x, it = None, 0
         level_ms = np.zeros(L)
         level_ms[0] = (time.perf_counter() - t0) * 1e3
         if x is not None and self._valid(x, None, None, lo_all - 1e-9, hi_all + 1e-9, 0.0):

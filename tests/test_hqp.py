@@ -421,7 +421,7 @@ def test_stack_errors_and_bad_arguments(kin):
         HierarchicalQp.from_stack(PAPER, tasks, 38, np.arange(6, 38), damping=0.0)
 
 
-@pytest.mark.parametrize("solver", ["daqp", "active_set"])
+@pytest.mark.parametrize("solver", ["hdaqp", "daqp", "active_set"])
 def test_a_level_no_solver_solves_keeps_the_level_above(kin, solver):
     """A level below the first that no solver of the chain solves (here its
     targets are not finite, so every solver fails on it for certain) keeps
@@ -429,13 +429,15 @@ def test_a_level_no_solver_solves_keeps_the_level_above(kin, solver):
     higher rows hold exactly, and the levels below go on from it. (Seen in
     the controller with references far past the joint ranges: tests/
     test_diff_ik_controller.py's limits test, seed 153.) The first level has
-    nothing above it: failing there fails the tick."""
+    nothing above it: failing there fails the tick. (hdaqp: such a tick goes
+    to the per-level daqp cascade, which does this.)"""
     rng = np.random.default_rng(5)
     tasks = paper_tasks(kin)
     stack = "(lFoot + rFoot + head) / com / (base + torso + lArm + rArm)"
     hqp = HierarchicalQp.from_stack(stack, tasks, 38, np.arange(6, 38), solver=solver)
+    # hdaqp hands a tick with rows that are not finite to the daqp cascade
     one = HierarchicalQp.from_stack("lFoot + rFoot + head", tasks, 38, np.arange(6, 38),
-                                    solver=solver)
+                                    solver="daqp" if solver == "hdaqp" else solver)
     limits = JointLimits.from_model(kin.icub, 0.5)
     start(kin)
     random_references(tasks, kin, rng)
