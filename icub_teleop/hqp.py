@@ -743,12 +743,14 @@ class HierarchicalQp:
     def warm_start(self, v: np.ndarray) -> None:
         """Start the next solve from v (n,), e.g. another cascade's last
         solution when a controller switches stacks; the working-set guesses
-        of an earlier use are dropped (they belong to another motion)."""
+        of an earlier use (and hdaqp's DAQP model) are dropped (they belong
+        to another motion)."""
         v = np.asarray(v, dtype=float)
         if v.shape == (self.n,) and np.isfinite(v).all():
             self._warm = v.copy()
             self._warm_levels[:] = v
         self._guess = [None] * len(self.levels)
+        self._hier.model = None  # hdaqp: set up again, without its old active set
 
     def level_tasks(self, k: int) -> list[Task]:
         return [t for t, _ in self.levels[k]]
