@@ -140,7 +140,7 @@ class DifferentialIkConfig:
         default_factory=lambda: dict(SINGLE_SUPPORT_STACKS))
     stack_blend_s: float = 1.0  # references of the tasks a switch adds blend in over this [s]
     tasks: dict[str, TaskConfig] = field(default_factory=paper_tasks)
-    damping: float = 1e-4  # weight of |v|^2 on every level
+    damping: float = 1e-4  # weight of |v|^2 on every level (per-level solvers; hdaqp: its fallback)
     joint_limit_gain: float = 0.05  # fraction of the distance to a limit per tick, (0, 1]
     integration: str = "open_loop"  # IntegrationMode value
     solver: str = "hdaqp"  # one of hqp.SOLVERS
@@ -240,8 +240,8 @@ class DifferentialIkController(LeafSystem):
                       from their anchors: p = p_anchor + d, R = exp(r) R_anchor
       feet_offset_rate (12) its rate [m/s, rad/s] (the tasks' feed-forward)
     The kinematics context and the QP warm starts live in this object (caches:
-    the active-set result does not depend on them), so one instance serves
-    one simulation at a time.
+    the result does not depend on them, except hdaqp's on degenerate
+    problems, see hqp.py), so one instance serves one simulation at a time.
 
     Output ports (read from the discrete state):
       desired_state   (64) [q_cmd (32) rad, v_cmd (32) rad/s] for the PD actuators
@@ -250,8 +250,9 @@ class DifferentialIkController(LeafSystem):
                       above's optimum), residual per level (sqrt of the
                       level's weighted cost), tick time [ms], count of held
                       ticks (failed solve or bad references), count of levels
-                      whose first solver failed (handed down the chain daqp ->
-                      active set -> Clarabel, or kept) (status_names())
+                      whose first solver failed (handed down the chain hdaqp
+                      (every level) -> daqp -> active set -> Clarabel, or
+                      kept) (status_names())
       configuration   (nq) the controller's integrated configuration of `plant`
       active_stack    (1) the stack the last tick ran (0 double, 1 left, 2 right)
     """

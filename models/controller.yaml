@@ -30,7 +30,7 @@ single_support_stacks:
   left: "(lFoot + rSwing + head) / com / (base + torso + lArm + rArm)"
   right: "(rFoot + lSwing + head) / com / (base + torso + lArm + rArm)"
 stack_blend_s: 1.0         # a task a stack switch adds blends in over this [s] (minimum jerk)
-damping: 1.0e-4            # weight of |v|^2 on every level
+damping: 1.0e-4            # weight of |v|^2 on every level of the per-level solvers (daqp, active_set, ...; hdaqp: its fallback)
 joint_limit_gain: 0.05     # a tick may cover at most this fraction of the way to a limit (80 ms time constant: no jerk at a limit)
 integration: open_loop     # open_loop (own configuration) | measured (from plant_state)
 # hdaqp: every level in one call of DAQP's hierarchical mode (each level's
