@@ -27,7 +27,7 @@ Solvers (`solver=`), all on the same problem:
   damping of 1e-9 along motions inside and past the joint ranges (tests).
   One call instead of the per-level Python (forming each level's H and g,
   checking each answer): 0.71x the controller tick of "daqp" with the
-  shipped three levels, 0.83x with the paper's two (in-process A/B). Known
+  shipped three levels, 0.82-0.83x with the paper's two (in-process A/B). Known
   limit: on degenerate random problems (every joint's reference 1 rad past
   its range, feed-forwards 10x the speed limits) it stops at a feasible
   point of the last level up to 0.4 % above that level's optimum, which
@@ -717,7 +717,7 @@ class HierarchicalQp:
         # active set (every tick); eps 1e-7 meets the tests' tolerances
         opts.SetOption(OsqpSolver().solver_id(), "polishing", 0)
         opts.SetOption(OsqpSolver().solver_id(), "verbose", 0)
-        mp_solver = "clarabel" if solver in ("active_set", "daqp") else solver
+        mp_solver = "clarabel" if solver in ("hdaqp", "active_set", "daqp") else solver
         self._daqp = [_DaqpLevel(self.n, int(self.row_start[k])) for k in range(len(self.levels))]
         self._hier = _DaqpHierarchy(self.n, self.row_start, self._sqrt_w)
         self._mp = [_MpLevel(self.n, self.bounded, int(self.row_start[k]), mp_solver, opts)
@@ -904,11 +904,6 @@ class HierarchicalQp:
             if float(np.abs(C @ x - d).max()) > eq_tol * (1.0 + float(np.abs(d).max())):
                 return False
         return True
-
-    def _residual(self, k: int, v: np.ndarray) -> float:
-        r0, r1 = self._rows[k]
-        r = self._sqrt_w[r0:r1] * (self._A[r0:r1] @ v - self._b[r0:r1])
-        return float(np.sqrt(r @ r))
 
     def task_residual(self, task: Task, v: np.ndarray) -> float:
         """|J v - b| of one task (unweighted) at the last tick's rows."""
