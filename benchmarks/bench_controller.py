@@ -30,7 +30,7 @@ import logging
 import json
 import time
 from dataclasses import replace
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -101,19 +101,21 @@ def stats(x) -> dict:
             "max": float(x.max()), "n": int(x.size)}
 
 
-def run_ours(solver: str, ticks: int, overshoot: float = 0.0,
-             stack: Optional[str] = None) -> dict:
-    """The LeafSystem ticking in a Simulator; its status' tick_ms; then the
-    stages of the same cascade re-solved outside the system on the logged
-    configurations (same tasks, same references). stack: a stack expression
-    over controller.yaml's tasks (default: its own)."""
-    plant, icub = MakeKinematicPlant()
-    cfg = replace(load_controller_config(), solver=solver)
-    if stack is not None:
-        cfg = replace(cfg, stack=stack)
+def controller_sim(ticks: int, cfg=None, overshoot: float = 0.0, package: str = "icub_teleop"):
+    """The DifferentialIkController of `package` (icub_teleop, or a copy of
+    another revision of it, see ab_controller.py) with config `cfg` (default:
+    controller.yaml) in a Simulator, its q_desired from UpperBodyReference and
+    its plant_state fixed at the start posture. (simulator, controller,
+    reference, config, plant, icub), initialised."""
+    import importlib
+
+    dk = importlib.import_module(f"{package}.diff_ik_controller")
+    joint_groups_of = importlib.import_module(f"{package}.robot").joint_groups
+    plant, icub = dk.MakeKinematicPlant()
+    cfg = cfg or dk.load_controller_config()
     builder = DiagramBuilder()
-    ctrl = builder.AddSystem(DifferentialIkController(plant, icub, cfg))
-    names = joint_groups()
+    ctrl = builder.AddSystem(dk.DifferentialIkController(plant, icub, cfg))
+    names = joint_groups_of()
     idx = np.array([icub.joint_names.index(n) for g in UPPER_GROUPS for n in names[g]])
     q0 = plant.GetPositions(plant.CreateDefaultContext())
     amp = np.array([np.radians(4.0) if "wrist" in icub.joint_names[j] else np.radians(15.0)
@@ -129,7 +131,48 @@ def run_ours(solver: str, ticks: int, overshoot: float = 0.0,
     ctx = sim.get_mutable_context()
     diagram.get_input_port(0).FixValue(ctx, np.concatenate([q0, np.zeros(plant.num_velocities())]))
     sim.Initialize()
-    cctx = ctrl.GetMyContextFromRoot(ctx)
+    return sim, ctrl, ref, cfg, plant, icub
+
+
+def run_alternating(variants: dict, ticks: int, chunk: int = 10, overshoot: float = 0.0) -> dict:
+    """In-process A/B: one controller_sim per variant (label -> dict of
+    controller_sim keyword arguments: cfg, package), advanced in turns of
+    `chunk` ticks (the order reversed every turn), so that each sees the
+    same machine. Per label: the LeafSystem tick's stats [ms], and the
+    largest difference of its commands from the first variant's at the ends
+    of the turns (0 when the variants compute the same)."""
+    sims = {k: controller_sim(ticks, overshoot=overshoot, **kw) for k, kw in variants.items()}
+    labels = list(sims)
+    tick = {k: [] for k in labels}
+    cmds = {k: [] for k in labels}
+    for turn, k0 in enumerate(range(2, ticks, chunk)):
+        for k in (labels if turn % 2 == 0 else labels[::-1]):
+            sim, ctrl, _, cfg, _, _ = sims[k]
+            cctx = ctrl.GetMyContextFromRoot(sim.get_context())
+            i_tick = 2 * ctrl.num_levels
+            for kk in range(k0, min(k0 + chunk, ticks)):
+                sim.AdvanceTo(kk * cfg.period_s)
+                tick[k].append(ctrl.GetOutputPort("status").Eval(cctx)[i_tick])
+            cmds[k].append(ctrl.GetOutputPort("desired_state").Eval(cctx).copy())
+    first = np.array(cmds[labels[0]])
+    return {k: {"tick_ms": stats(tick[k]),
+                "max_command_difference": float(np.abs(np.array(cmds[k]) - first).max())}
+            for k in labels}
+
+
+def run_ours(solver: str, ticks: int, overshoot: float = 0.0,
+             stack: Optional[str] = None) -> dict:
+    """The LeafSystem ticking in a Simulator; its status' tick_ms; then the
+    stages of the same cascade re-solved outside the system on the logged
+    configurations (same tasks, same references). stack: a stack expression
+    over controller.yaml's tasks (default: its own)."""
+    cfg = replace(load_controller_config(), solver=solver)
+    if stack is not None:
+        cfg = replace(cfg, stack=stack)
+    sim, ctrl, ref, cfg, plant, icub = controller_sim(ticks, cfg, overshoot)
+    names = joint_groups()
+    idx = np.array([icub.joint_names.index(n) for g in UPPER_GROUPS for n in names[g]])
+    cctx = ctrl.GetMyContextFromRoot(sim.get_mutable_context())
     L = ctrl.num_levels
     tick_ms, configs, wall, viol = [], [], [], []
     for k in range(ticks):
@@ -175,79 +218,129 @@ def run_ours(solver: str, ticks: int, overshoot: float = 0.0,
     }
 
 
-def run_pink(ticks: int, backend: str, overshoot: float = 0.0) -> dict:
-    import pinocchio as pin
-    import pink
-    from pink.tasks import ComTask, FrameTask, PostureTask
+class PinkIk:
+    """pink on the same URDF, tasks, gains, limits and reference motion (see
+    the module docstring), one tick at a time: `tick(k)` -> (tick, target +
+    forward kinematics + Jacobians, solve_ik) [ms]."""
 
-    from icub_teleop.mesh_cache import prepared_urdf
+    def __init__(self, backend: str, overshoot: float = 0.0) -> None:
+        import pinocchio as pin
+        import pink
+        from pink.tasks import ComTask, FrameTask, PostureTask
 
-    plant, icub = MakeKinematicPlant()
-    cfg = load_controller_config()
-    dt = cfg.period_s
-    prep = prepared_urdf(icub.config.robot)
-    model = pin.buildModelFromUrdf(str(prep.urdf), pin.JointModelFreeFlyer())
-    data = model.createData()
-    # the same commanded ranges and speed limits
-    jq = np.array([model.joints[model.getJointId(n)].idx_q for n in icub.joint_names])
-    jv = np.array([model.joints[model.getJointId(n)].idx_v for n in icub.joint_names])
-    model.lowerPositionLimit[jq] = icub.q_lower
-    model.upperPositionLimit[jq] = icub.q_upper
-    model.velocityLimit[jv] = icub.v_limit
-    # start posture: Drake q = [qw qx qy qz x y z | joints], pinocchio [x y z qx qy qz qw | joints]
-    qd = plant.GetPositions(plant.CreateDefaultContext())
-    q = pin.neutral(model)
-    q[:3] = qd[4:7]
-    q[3:7] = [qd[1], qd[2], qd[3], qd[0]]
-    q[jq] = qd[icub.q_index]
-    conf = pink.Configuration(model, data, q)
-    t_cfg = cfg.tasks
-    W1 = 1000.0  # level-1 tasks dominate the single weighted QP
-    feet = [FrameTask(t_cfg[n].frame, position_cost=np.sqrt(W1 * t_cfg[n].weight),
-                      orientation_cost=np.sqrt(W1 * t_cfg[n].weight), gain=t_cfg[n].gain * dt)
-            for n in ("lFoot", "rFoot")]
-    for task in feet:
-        task.set_target_from_configuration(conf)
-    com = ComTask(cost=np.sqrt(t_cfg["com"].weight) * np.array([1.0, 1.0, 0.0]),
-                  gain=t_cfg["com"].gain * dt)
-    com.set_target(pin.centerOfMass(model, data, q))
-    base = FrameTask("root_link",
-                     position_cost=np.sqrt(t_cfg["base"].weight) * np.array([0, 0, 1.0]),
-                     orientation_cost=np.sqrt(t_cfg["base"].weight), gain=t_cfg["base"].gain * dt)
-    base.set_target_from_configuration(conf)
-    names = joint_groups()
-    idx = np.array([icub.joint_names.index(n) for g in UPPER_GROUPS for n in names[g]])
-    head = set(icub.group_indices("head").tolist())
-    cost = np.zeros(model.nv - 6)
-    cost[jv[idx] - 6] = [np.sqrt((W1 if j in head else 1.0) * t_cfg["torso"].weight) for j in idx]
-    posture = PostureTask(cost=cost, gain=t_cfg["torso"].gain * dt)
-    amp = np.array([np.radians(4.0) if "wrist" in icub.joint_names[j] else np.radians(15.0)
-                    for j in idx])
-    ref = UpperBodyReference(qd[icub.q_index], idx, icub.q_lower, icub.q_upper, amp,
-                             overshoot=overshoot, period_s=dt, duration_s=0.0)
-    tasks = [*feet, com, base, posture]
-    tick, fk, solve, viol = [], [], [], []
-    for k in range(ticks):
-        qr, _ = ref.at(k * dt)
+        from icub_teleop.mesh_cache import prepared_urdf
+
+        self.pin, self.pink, self.backend = pin, pink, backend
+        plant, icub = MakeKinematicPlant()
+        self.icub = icub
+        cfg = load_controller_config()
+        dt = self.dt = cfg.period_s
+        self.damping = cfg.damping
+        prep = prepared_urdf(icub.config.robot)
+        self.model = model = pin.buildModelFromUrdf(str(prep.urdf), pin.JointModelFreeFlyer())
+        data = model.createData()
+        # the same commanded ranges and speed limits
+        self.jq = jq = np.array([model.joints[model.getJointId(n)].idx_q for n in icub.joint_names])
+        self.jv = jv = np.array([model.joints[model.getJointId(n)].idx_v for n in icub.joint_names])
+        model.lowerPositionLimit[jq] = icub.q_lower
+        model.upperPositionLimit[jq] = icub.q_upper
+        model.velocityLimit[jv] = icub.v_limit
+        # start posture: Drake q = [qw qx qy qz x y z | joints], pinocchio [x y z qx qy qz qw | joints]
+        qd = plant.GetPositions(plant.CreateDefaultContext())
+        q = pin.neutral(model)
+        q[:3] = qd[4:7]
+        q[3:7] = [qd[1], qd[2], qd[3], qd[0]]
+        q[jq] = qd[icub.q_index]
+        self.q = q
+        self.conf = conf = pink.Configuration(model, data, q)
+        t_cfg = cfg.tasks
+        W1 = 1000.0  # level-1 tasks dominate the single weighted QP
+        feet = [FrameTask(t_cfg[n].frame, position_cost=np.sqrt(W1 * t_cfg[n].weight),
+                          orientation_cost=np.sqrt(W1 * t_cfg[n].weight), gain=t_cfg[n].gain * dt)
+                for n in ("lFoot", "rFoot")]
+        for task in feet:
+            task.set_target_from_configuration(conf)
+        com = ComTask(cost=np.sqrt(t_cfg["com"].weight) * np.array([1.0, 1.0, 0.0]),
+                      gain=t_cfg["com"].gain * dt)
+        com.set_target(pin.centerOfMass(model, data, q))
+        base = FrameTask("root_link",
+                         position_cost=np.sqrt(t_cfg["base"].weight) * np.array([0, 0, 1.0]),
+                         orientation_cost=np.sqrt(t_cfg["base"].weight),
+                         gain=t_cfg["base"].gain * dt)
+        base.set_target_from_configuration(conf)
+        names = joint_groups()
+        self.idx = idx = np.array([icub.joint_names.index(n) for g in UPPER_GROUPS
+                                   for n in names[g]])
+        head = set(icub.group_indices("head").tolist())
+        cost = np.zeros(model.nv - 6)
+        cost[jv[idx] - 6] = [np.sqrt((W1 if j in head else 1.0) * t_cfg["torso"].weight)
+                             for j in idx]
+        self.posture = posture = PostureTask(cost=cost, gain=t_cfg["torso"].gain * dt)
+        amp = np.array([np.radians(4.0) if "wrist" in icub.joint_names[j] else np.radians(15.0)
+                        for j in idx])
+        self.ref = UpperBodyReference(qd[icub.q_index], idx, icub.q_lower, icub.q_upper, amp,
+                                      overshoot=overshoot, period_s=dt, duration_s=0.0)
+        self.tasks = [*feet, com, base, posture]
+        self.viol: list = []
+        self.qr = qd[icub.q_index]
+
+    def tick(self, k: int) -> tuple[float, float, float]:
+        pin, conf = self.pin, self.conf
+        self.qr, _ = self.ref.at(k * self.dt)
         t0 = time.perf_counter()  # from the new reference, as our tick starts from its inputs
         target = conf.q.copy()
-        target[jq] = qr
-        posture.set_target(target)
-        conf.update(q)
+        target[self.jq] = self.qr
+        self.posture.set_target(target)
+        conf.update(self.q)
         t1 = time.perf_counter()
-        v = pink.solve_ik(conf, tasks, dt, solver=backend, damping=cfg.damping,
-                          safety_break=False)
+        v = self.pink.solve_ik(conf, self.tasks, self.dt, solver=self.backend,
+                               damping=self.damping, safety_break=False)
         t2 = time.perf_counter()
-        q = pin.integrate(model, conf.q, v * dt)
+        self.q = pin.integrate(self.model, conf.q, v * self.dt)
         t3 = time.perf_counter()
-        viol.append(_limit_violation(q[jq], v[jv], icub))
-        tick.append((t3 - t0) * 1e3)
-        fk.append((t1 - t0) * 1e3)
-        solve.append((t2 - t1) * 1e3)
+        self.viol.append(_limit_violation(self.q[self.jq], v[self.jv], self.icub))
+        return (t3 - t0) * 1e3, (t1 - t0) * 1e3, (t2 - t1) * 1e3
+
+
+def run_pink(ticks: int, backend: str, overshoot: float = 0.0) -> dict:
+    p = PinkIk(backend, overshoot)
+    tick, fk, solve = (list(x) for x in zip(*[p.tick(k) for k in range(ticks)]))
     return {"backend": backend, "tick_ms": stats(tick[2:]), "fk_jacobians_ms": stats(fk[2:]),
             "solve_ik_ms": stats(solve[2:]),
-            "max_limit_violation": np.max(viol, axis=0).tolist(),
-            "upper_body_err_deg": float(np.degrees(np.abs(q[jq][idx] - qr[idx]).max()))}
+            "max_limit_violation": np.max(p.viol, axis=0).tolist(),
+            "upper_body_err_deg": float(np.degrees(np.abs(p.q[p.jq][p.idx]
+                                                          - p.qr[p.idx]).max()))}
+
+
+def ours_vs_pink(ticks: int, backends: Sequence[str], stack: Optional[str] = None,
+                 chunk: int = 10) -> dict:
+    """Our LeafSystem tick and pink's, in alternating turns of `chunk` ticks
+    in the same process (the order reversed every turn), on the same
+    reference motion: {"ours": stats, "pink": {backend: stats}} [ms]."""
+    cfg = load_controller_config()
+    if stack is not None:
+        cfg = replace(cfg, stack=stack)
+    sim, ctrl, _, cfg, _, _ = controller_sim(ticks, cfg)
+    cctx = ctrl.GetMyContextFromRoot(sim.get_mutable_context())
+    i_tick = 2 * ctrl.num_levels
+    pinks = {b: PinkIk(b) for b in backends}
+    ours: list = []
+    theirs: dict = {b: [] for b in backends}
+
+    def run_ours_turn(k0, k1):
+        for k in range(k0, k1):
+            sim.AdvanceTo(k * cfg.period_s)
+            ours.append(ctrl.GetOutputPort("status").Eval(cctx)[i_tick])
+
+    turns = [("ours", None)] + [("pink", b) for b in backends]
+    for turn, k0 in enumerate(range(2, ticks, chunk)):
+        k1 = min(k0 + chunk, ticks)
+        for who, b in (turns if turn % 2 == 0 else turns[::-1]):
+            if who == "ours":
+                run_ours_turn(k0, k1)
+            else:
+                theirs[b].extend(pinks[b].tick(k)[0] for k in range(k0, k1))
+    return {"ours": stats(ours), "pink": {b: stats(v) for b, v in theirs.items()}}
 
 
 def _limit_violation(q: np.ndarray, v: np.ndarray, icub) -> tuple[float, float]:

@@ -8,10 +8,15 @@ part against pink solving the same tasks as one weighted QP.
   controller (references + HQP + integration), of which the task Jacobians
   and each HQP level. Stacks: the shipped one (models/controller.yaml, the
   CoM on its own level) and the paper's exact two levels.
+- The default solver against the other DAQP path (hdaqp / daqp), in
+  alternating turns of 10 ticks in the same process (bench_controller.
+  run_alternating), both stacks.
 - Ours vs pink (benchmarks/bench_controller.py): the DifferentialIkController
-  LeafSystem tick against pink's configuration.update + solve_ik + integrate
-  on the same URDF, tasks, gains, limits and upper-body reference motion, in
-  the same process; pink with every qpsolvers backend installed.
+  LeafSystem tick against pink's posture target + configuration.update +
+  solve_ik + integrate on the same URDF, tasks, gains, limits and upper-body
+  reference motion, in the same process, pink with every qpsolvers backend
+  installed. The target's row has both in alternating turns of 10 ticks
+  (bench_controller.ours_vs_pink); the runs on their own follow it.
 """
 
 from dataclasses import replace
@@ -88,15 +93,26 @@ def run(quick: bool = False) -> dict:
         for b in backends:
             log(f"tick: pink[{b}], {ticks} ticks")
             pink[b] = bench_controller.run_pink(ticks, b)
+        details["ik_vs_pink"] = {}
         for name, stack in _stacks().items():
             log(f"tick: DifferentialIkController, {name} stack, {ticks} ticks")
             details["ik"][name] = bench_controller.run_ours(load_controller_config().solver,
                                                             ticks, stack=stack)
+            if backends:
+                log(f"tick: DifferentialIkController, {name} stack, and pink[{','.join(backends)}]"
+                    f" in alternating turns of 10 ticks, {ticks} ticks each")
+                details["ik_vs_pink"][name] = bench_controller.ours_vs_pink(ticks, backends, stack)
         default_solver = load_controller_config().solver
         other = "active_set" if default_solver == "daqp" else "daqp"
-        log(f"tick: DifferentialIkController, shipped stack, solver {other}, {ticks} ticks")
-        details["ik_other"] = bench_controller.run_ours(other, ticks)
         details["ik_other_solver"] = other
+        details["ik_ab"] = {}
+        for name, stack in _stacks().items():
+            log(f"tick: DifferentialIkController, {name} stack, solver {default_solver} vs "
+                f"{other} in alternating turns of 10 ticks, {ticks} ticks each")
+            base = replace(load_controller_config(), stack=stack)
+            details["ik_ab"][name] = bench_controller.run_alternating(
+                {default_solver: {"cfg": base}, other: {"cfg": replace(base, solver=other)}},
+                ticks)
         details["pink"] = pink
     best = min(pink, key=lambda b: pink[b]["tick_ms"]["median"]) if pink else None
     details["pink_best_backend"] = best
@@ -123,25 +139,38 @@ def run(quick: bool = False) -> dict:
                          else f"  HQP level {stage[5]}")
             rows.append(dict(group="1 controller tick", figure=f"  {name}: {label}", unit="ms",
                              **_dist(c[stage])))
-        ours = details["ik"][name]["tick_ms"]
+        # the target's row: ours and pink alternating in the same process
+        # (their sequential runs, above, can fall in phases of different speed)
+        alt = details.get("ik_vs_pink", {}).get(name)
+        ours = alt["ours"] if alt else details["ik"][name]["tick_ms"]
         row = dict(group="1 controller tick", figure=f"IK tick, {name} stack (LeafSystem)",
                    unit="ms", **_dist(ours))
-        if best:
-            pb = pink[best]["tick_ms"]
+        if alt:
+            pk = alt["pink"]
+            b_alt = min(pk, key=lambda b: pk[b]["median"])
+            pb = pk[b_alt]
             r = ratio(ours, pb)
-            row.update(baseline=f"pink[{best}] {pb['median']:.3f} ms", ratio=r,
+            row.update(baseline=f"pink[{b_alt}] {pb['median']:.3f} ms (alternating)", ratio=r,
                        target="ratio <= 1.0", met=r is not None and r <= 1.0,
-                       miss=None if r is None or r <= 1.0 else f"{r:.2f}x pink[{best}]")
-            row["ratios_all_backends"] = {b: ratio(ours, p["tick_ms"]) for b, p in pink.items()}
+                       miss=None if r is None or r <= 1.0 else f"{r:.2f}x pink[{b_alt}]")
+            row["ratios_all_backends"] = {b: ratio(ours, p) for b, p in pk.items()}
         rows.append(row)
-    if "ik_other" in details:
-        d, ours = details["ik_other"]["tick_ms"], details["ik"]["shipped"]["tick_ms"]
+        if alt:
+            ours_seq = details["ik"][name]["tick_ms"]
+            rows.append(dict(group="1 controller tick",
+                             figure=f"  IK tick, {name} stack, run on its own", unit="ms",
+                             **_dist(ours_seq), baseline=f"pink[{best}] {pink[best]['tick_ms']['median']:.3f} ms (own run)",
+                             ratio=ratio(ours_seq, pink[best]["tick_ms"])))
+    for name, ab in details.get("ik_ab", {}).items():
+        other = details["ik_other_solver"]
+        (default_solver, a), (_, b) = list(ab.items())
         row = dict(group="1 controller tick",
-                   figure=f"  IK tick, shipped stack, solver {details['ik_other_solver']}",
-                   unit="ms", **_dist(d), baseline=f"default {ours['median']:.3f} ms",
-                   ratio=ratio(d, ours))
+                   figure=f"  IK tick, {name} stack, solver {other} (alternating with "
+                          f"{default_solver})", unit="ms", **_dist(b["tick_ms"]),
+                   baseline=f"{default_solver} {a['tick_ms']['median']:.3f} ms (alternating)",
+                   ratio=ratio(b["tick_ms"], a["tick_ms"]))
         if best:
-            row["note"] = f"{ratio(d, pink[best]['tick_ms']):.2f}x pink[{best}]"
+            row["note"] = f"{ratio(b['tick_ms'], pink[best]['tick_ms']):.2f}x pink[{best}]"
         rows.append(row)
     for b, p in pink.items():
         rows.append(dict(group="1 controller tick", figure=f"  baseline pink[{b}], one weighted QP",
