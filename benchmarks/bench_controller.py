@@ -36,11 +36,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
-from icub_teleop.diff_ik_controller import (
-    DifferentialIkController,
-    MakeKinematicPlant,
-    load_controller_config,
-)
+from icub_teleop.diff_ik_controller import MakeKinematicPlant, load_controller_config
 from icub_teleop.hqp import SOLVERS
 from icub_teleop.robot import joint_groups
 
