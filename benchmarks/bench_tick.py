@@ -156,11 +156,12 @@ def run(quick: bool = False) -> dict:
             row["ratios_all_backends"] = {b: ratio(ours, p) for b, p in pk.items()}
         rows.append(row)
         if alt:
-            ours_seq = details["ik"][name]["tick_ms"]
+            ours_seq, pink_seq = details["ik"][name]["tick_ms"], pink[best]["tick_ms"]
             rows.append(dict(group="1 controller tick",
                              figure=f"  IK tick, {name} stack, run on its own", unit="ms",
-                             **_dist(ours_seq), baseline=f"pink[{best}] {pink[best]['tick_ms']['median']:.3f} ms (own run)",
-                             ratio=ratio(ours_seq, pink[best]["tick_ms"])))
+                             **_dist(ours_seq),
+                             baseline=f"pink[{best}] {pink_seq['median']:.3f} ms (own run)",
+                             ratio=ratio(ours_seq, pink_seq)))
     for name, ab in details.get("ik_ab", {}).items():
         other = details["ik_other_solver"]
         (default_solver, a), (_, b) = list(ab.items())
