@@ -17,9 +17,12 @@ demo: $(STAMP)
 	$(VENV)/bin/icub-teleop run squat
 
 # two workers: CI has 2 cores, and the suite is CPU-bound (the timing-
-# sensitive live tests adapt to the speed they measure)
+# sensitive live tests adapt to the speed they measure); then the browser
+# test alone: headless Chromium hung in 2 of 3 screenshots with both cores
+# busy (33 s in the third), ~20 s on a quiet machine
 test: $(STAMP)
-	$(VENV)/bin/pytest -q -n 2 --dist worksteal
+	$(VENV)/bin/pytest -q -n 2 --dist worksteal -m "not browser"
+	$(VENV)/bin/pytest -q -m browser
 
 bench: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[test,bench]'

@@ -22,9 +22,10 @@ def _chromium():
 
 
 def _screenshot(browser, html: Path, png: Path, attempts: int = 2):
-    """Headless Chromium's screenshot of html. Chromium itself now and then
-    never exits (seen once in a full suite under load; the same page took
-    12 s alone): a hung browser is killed after 120 s and started once more
+    """Headless Chromium's screenshot of html. Chromium starved of CPU now
+    and then never exits (2 of 3 screenshots with both cores busy; the same
+    page takes 12-20 s alone), so `make test` runs this test alone (marker
+    `browser`); a hung browser is killed after 120 s and started once more
     with a fresh profile; a second hang fails the test."""
     for attempt in range(attempts):
         with tempfile.TemporaryDirectory() as profile:
@@ -46,6 +47,7 @@ def _screenshot(browser, html: Path, png: Path, attempts: int = 2):
 
 
 @pytest.mark.slow
+@pytest.mark.browser
 def test_replay_html_shows_the_robot(tmp_path):
     browser = _chromium()
     sc = load_scenario("squat")
