@@ -28,12 +28,12 @@ Solvers (`solver=`), all on the same problem:
   One call instead of the per-level Python (forming each level's H and g,
   checking each answer): 0.71x the controller tick of "daqp" with the
   shipped three levels, 0.82-0.83x with the paper's two (in-process A/B,
-  benchmarks/bench_tick.py's alternating rows). Known limit: on degenerate random problems (every joint's reference 1 rad past
-  its range, feed-forwards 10x the speed limits; a one-off sweep of 16)
-  it stops at a feasible point of the last level up to 0.4 % above that
-  level's optimum, which point depending on its start; the levels above
-  and the limits hold. A
-  tick it does not solve goes to the per-level "daqp" chain (fallback).
+  benchmarks/bench_tick.py's alternating rows). Known limit: on degenerate
+  random problems (every joint's reference 1 rad past its range, feed-
+  forwards 10x the speed limits; a one-off sweep of 16) it stops at a
+  feasible point of the last level up to 0.4 % above that level's optimum,
+  which point depending on its start; the levels above and the limits hold.
+  A tick it does not solve goes to the per-level "daqp" chain (fallback).
 - "daqp": DAQP (Arnstrom, Bemporad, Axehill 2022), a dual active-set method
   in C, per level as one QP (the box as simple bounds, the higher levels'
   rows as equalities), with the damping. DAQP reports some degenerate levels
