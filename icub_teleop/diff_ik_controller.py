@@ -68,6 +68,7 @@ from .tasks import (
     ComTask,
     FramePoseTask,
     JointLimits,
+    JointReference,
     PostureTask,
     RobotKinematics,
     Task,
@@ -481,6 +482,7 @@ class DifferentialIkController(LeafSystem):
         if not np.isfinite(q_des[rows]).all() or (
                 qd_des is not None and not np.isfinite(qd_des[rows]).all()):
             return False
+        shared = JointReference(q_des, qd_des)  # one for all: the HQP fills them in one pass
         for t in self._postures:
             if t.name not in active:
                 continue
@@ -489,7 +491,7 @@ class DifferentialIkController(LeafSystem):
                 qd = np.zeros(32) if qd_des is None else qd_des
                 t.set_reference(q_des + a * e + b * dv, qd + da * e + db * dv)
             else:
-                t.set_reference(q_des, qd_des)
+                t.set_shared_reference(shared)
         if self._coms:
             p = (self._p_com.Eval(context) if self._p_com.HasValue(context)
                  else anchors[self._a_com][self._com_rows])

@@ -62,6 +62,7 @@ The benchmark (benchmarks/bench_controller.py) measures them against each
 other; the tests check they agree.
 """
 
+import math
 import re
 import time
 from collections.abc import Mapping, Sequence
@@ -81,7 +82,7 @@ from pydrake.solvers import (
     SolverOptions,
 )
 
-from .tasks import RobotKinematics, Task
+from .tasks import PostureTask, RobotKinematics, Task
 
 SOLVERS = ("hdaqp", "active_set", "daqp", "osqp", "clarabel", "eqp_osqp")
 
@@ -660,12 +661,9 @@ class HqpResult:
     # (L,) bool: no solver solved the level (below the first); it kept the
     # level above's optimum, which meets the box and every higher row
     degraded: np.ndarray
-
-    @property
-    def success(self) -> bool:
-        """v is a solution: every level solved or (below the first) kept
-        the level above's optimum."""
-        return bool((self.ok | self.degraded).all() and np.isfinite(self.v).all())
+    # v is a solution: every level solved or (below the first) kept the
+    # level above's optimum, and v is finite
+    success: bool = False
 
 
 class HierarchicalQp:
@@ -693,6 +691,12 @@ class HierarchicalQp:
         m = int(self.row_start[-1])
         self._A = np.zeros((m, self.n))
         self._b = np.zeros(m)
+        self._plan_kin: Optional[RobotKinematics] = None  # see _plan
+        # hdaqp's result flags when it solves the tick (shared, read-only)
+        self._all_ok = np.ones(len(self.levels), dtype=bool)
+        self._no_level = np.zeros(len(self.levels), dtype=bool)
+        self._all_ok.setflags(write=False)
+        self._no_level.setflags(write=False)
         self._Aw = np.zeros((m, self.n))  # the rows times sqrt(weight), per tick
         self._bw = np.zeros(m)
         self._rows = [(int(self.row_start[k]), int(self.row_start[k + 1]))
@@ -756,20 +760,64 @@ class HierarchicalQp:
     def level_tasks(self, k: int) -> list[Task]:
         return [t for t, _ in self.levels[k]]
 
+    def _plan(self, kin: RobotKinematics) -> None:
+        """Which rows to fill how, for kin: the rows of the tasks whose
+        Jacobian is constant (posture, the base read from q) are written
+        into A here, once; per tick those tasks give only their b, the
+        posture tasks' all in one pass when they share one JointReference."""
+        self._plan_kin = kin
+        self._dynamic, self._constant, postures = [], [], []
+        for task, sl in self._slices:
+            J = task.constant_jacobian(kin)
+            if J is None:
+                self._dynamic.append((task, sl))
+                continue
+            self._A[sl] = J
+            (postures if isinstance(task, PostureTask) else self._constant).append((task, sl))
+        self._postures = [t for t, _ in postures]
+        self._posture_slices = postures
+        if postures:
+            self._posture_rows = np.concatenate([np.arange(sl.start, sl.stop) for _, sl in postures])
+            self._posture_joints = np.concatenate([t.joint_indices for t, _ in postures])
+            self._posture_gains = np.concatenate([np.full(t.dim, t.gain) for t, _ in postures])
+
+    def _posture_rhs(self, kin: RobotKinematics) -> None:
+        """b of every posture task: gain (q_ref - q) + qdot_ref."""
+        b = self._b
+        ref = self._postures[0].reference
+        for t in self._postures:
+            if t.reference is not ref:  # references of their own: task by task
+                for task, sl in self._posture_slices:
+                    b[sl] = task.rhs(kin)
+                return
+        idx = self._posture_joints
+        e = ref.q.take(idx) - kin.joint_positions().take(idx)
+        bp = self._posture_gains * e
+        if ref.qdot is not None:
+            bp += ref.qdot.take(idx)
+        b[self._posture_rows] = bp
+
     def solve(self, kin: RobotKinematics, lower: np.ndarray, upper: np.ndarray) -> HqpResult:
         """Evaluate every task at kin's configuration and solve the cascade."""
         t0 = time.perf_counter()
+        if self._plan_kin is not kin:
+            self._plan(kin)
         A, b = self._A, self._b
-        for task, sl in self._slices:
+        for task, sl in self._dynamic:
             J, bt = task.target(kin)
             A[sl] = J
             b[sl] = bt
+        for task, sl in self._constant:
+            b[sl] = task.rhs(kin)
+        if self._postures:
+            self._posture_rhs(kin)
         t1 = time.perf_counter()
         return self._solve_rows(lower, upper, (t1 - t0) * 1e3)
 
     def solve_rows(self, A: np.ndarray, b: np.ndarray, lower: np.ndarray,
                    upper: np.ndarray) -> HqpResult:
         """The cascade for given stacked task rows (A (m, n), b (m,)), for tests."""
+        self._plan_kin = None  # the constant rows are written again by the next solve()
         self._A[:] = A
         self._b[:] = b
         return self._solve_rows(lower, upper, 0.0)
@@ -782,11 +830,14 @@ class HierarchicalQp:
             x, ok, fallback, iters, level_ms, degraded = self._hierarchy()
         else:
             x, ok, fallback, iters, level_ms, degraded = self._cascade(lower, upper, self.solver)
-        if (ok | degraded).all():
+        solved = ok is self._all_ok or bool(np.logical_and.reduce(ok | degraded))
+        if solved:
             self._warm = x
         r = self._sqrt_w * (self._A @ x - self._b)
         residual = np.sqrt(np.add.reduceat(r * r, self.row_start[:-1]))
-        return HqpResult(x, ok, residual, iters, fallback, jac_ms, level_ms, degraded)
+        success = solved and (ok is self._all_ok  # hdaqp's answer: checked finite
+                              or bool(np.isfinite(x).all()))
+        return HqpResult(x, ok, residual, iters, fallback, jac_ms, level_ms, degraded, success)
 
     def _hierarchy(self):
         """Every level in one DAQP call (_DaqpHierarchy); its time and
@@ -799,19 +850,23 @@ class HierarchicalQp:
         L = self.num_levels
         lo_all, hi_all = self._lower, self._upper
         t0 = time.perf_counter()
-        if np.isfinite(self._b).all() and np.isfinite(self._A).all():
+        # every row finite (a sum that is not finite: an entry is not, or
+        # the sum of huge ones overflowed, which the cascade handles as well)
+        if math.isfinite(float(np.add.reduce(self._A, axis=None))
+                         + float(np.add.reduce(self._b))):
             x, it = self._hier.solve(self._A, self._b, lo_all, hi_all)
         else:
             x, it = None, 0
         level_ms = np.zeros(L)
         level_ms[0] = (time.perf_counter() - t0) * 1e3
-        if x is not None and self._valid(x, None, None, lo_all - 1e-9, hi_all + 1e-9, 0.0):
-            iters = np.zeros(L, dtype=int)
-            iters[0] = it
-            x = np.minimum(np.maximum(x, lo_all), hi_all)
-            self._warm_levels[:] = x
-            no = np.zeros(L, dtype=bool)
-            return x, np.ones(L, dtype=bool), no, iters, level_ms, no.copy()
+        if x is not None:
+            # finite and inside the box within 1e-9 (NaN fails the test)
+            x_in = np.minimum(np.maximum(x, lo_all), hi_all)
+            if np.maximum.reduce(np.abs(x - x_in)) <= 1e-9:
+                iters = np.zeros(L, dtype=int)
+                iters[0] = it
+                self._warm_levels[:] = x_in
+                return x_in, self._all_ok, self._no_level, iters, level_ms, self._no_level
         x, ok, fallback, iters, lms, degraded = self._cascade(
             lo_all[self.bounded], hi_all[self.bounded], "daqp")
         iters[0] += it

@@ -55,8 +55,8 @@ from .retargeting import JointMap, RobotTargets, load_joint_map
 from .robot import load_robot_config
 from .scenario import Scenario
 from .start_posture import load_start_posture
-from .tasks import (BaseTask, ComTask, FramePoseTask, PostureTask, quat_to_rotation,
-                    rotation_to_quat)
+from .tasks import (BaseTask, ComTask, FramePoseTask, JointReference, PostureTask,
+                    quat_to_rotation, rotation_to_quat)
 from .zmp import ZmpCorrection
 
 __all__ = ["KinematicSetup", "balance_signals", "retarget_kinematic", "run_kinematic",
@@ -295,8 +295,9 @@ class _Loop:
         res, solved = None, False
         ok, residual = np.ones(L), np.zeros(L)
         if ok_refs:
+            shared = JointReference(q_des, qd_des)  # as the controller sets them
             for t in self.postures:
-                t.set_reference(q_des, qd_des)
+                t.set_shared_reference(shared)
             for t in self.coms:
                 t.set_reference(zmp_p, zmp_v)
             for t in self.bases:

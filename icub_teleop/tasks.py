@@ -87,8 +87,10 @@ def quat_exp(r: np.ndarray) -> np.ndarray:
 
 
 def quat_to_rotation(quat: np.ndarray) -> np.ndarray:
-    """3x3 rotation matrix of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = quat / np.linalg.norm(quat)
+    """3x3 rotation matrix of a quaternion (w, x, y, z), normalised first."""
+    quat = np.asarray(quat, dtype=float)
+    # on Python floats; the norm by np.linalg.norm's own formula
+    w, x, y, z = (quat / math.sqrt(quat.dot(quat))).tolist()
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
@@ -103,7 +105,7 @@ def rotation_to_quat(R: np.ndarray) -> np.ndarray:
 def rpy_to_rotation(rpy: np.ndarray) -> np.ndarray:
     """R_WB of Drake's RollPitchYaw(roll, pitch, yaw) [rad] (extrinsic X-Y-Z):
     Rz(yaw) Ry(pitch) Rx(roll), on Python floats (tests compare it with Drake's)."""
-    r, p, y = (float(a) for a in rpy)
+    r, p, y = rpy.tolist() if isinstance(rpy, np.ndarray) else (float(a) for a in rpy)
     cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
     return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
                      [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
@@ -149,6 +151,33 @@ class RobotKinematics:
         self._q_joints = self.q.take(self.joint_q_index)
         self._q_joints.setflags(write=False)
         self._cache: dict = {}
+        # the base's spatial velocity is v[0:6] itself: its Jacobian is
+        # constant and its pose is q's quaternion and position (checked
+        # against Drake here; else both come from the plant as any frame's)
+        J_WB = np.zeros((NUM_BASE_V, self.num_velocities))
+        J_WB[:, :NUM_BASE_V] = np.eye(NUM_BASE_V)
+        J_WB.setflags(write=False)
+        self._J_WB = J_WB
+        self.base_from_q = self._check_base_from_q()
+
+    def _check_base_from_q(self) -> bool:
+        """True if, at a perturbed configuration, the base's pose from q and
+        its constant Jacobian equal Drake's (to 1e-12)."""
+        q0 = self.q.copy()
+        q = q0.copy()
+        quat = np.array([0.9, 0.1, -0.3, 0.2])
+        q[self.quat_slice] = quat / np.linalg.norm(quat)
+        q[self.pos_slice] += [0.1, -0.2, 0.05]
+        self.plant.SetPositions(self.context, q)
+        X = self.base_frame.CalcPoseInWorld(self.context)
+        J = self._columns(self.plant.CalcJacobianSpatialVelocity(
+            self.context, JacobianWrtVariable.kV, self.base_frame, self._zero,
+            self.world_frame, self.world_frame))
+        self.plant.SetPositions(self.context, q0)
+        return bool(np.allclose(X.rotation().matrix(), quat_to_rotation(q[self.quat_slice]),
+                                rtol=0.0, atol=1e-12)
+                    and np.allclose(X.translation(), q[self.pos_slice], rtol=0.0, atol=1e-12)
+                    and np.allclose(J, self._J_WB, rtol=0.0, atol=1e-12))
 
     def frame(self, name: str) -> Frame:
         return self.plant.GetFrameByName(name, self.icub.model_instance)
@@ -169,7 +198,10 @@ class RobotKinematics:
         return J if self._all_columns else J.take(self.v_columns, axis=1)
 
     def frame_jacobian(self, frame: Frame) -> np.ndarray:
-        """(6, 38) spatial velocity Jacobian of `frame`'s origin in world, rows w then v."""
+        """(6, 38) spatial velocity Jacobian of `frame`'s origin in world, rows w then v
+        (read-only)."""
+        if frame is self.base_frame and self.base_from_q:
+            return self._J_WB
         key = ("J", frame)
         J = self._cache.get(key)
         if J is None:
@@ -184,6 +216,10 @@ class RobotKinematics:
         key = ("X", frame)
         X = self._cache.get(key)
         if X is None:
+            if frame is self.base_frame and self.base_from_q:
+                X = (quat_to_rotation(self.q[self.quat_slice]), self.q[self.pos_slice].copy())
+                self._cache[key] = X
+                return X
             X_WF = frame.CalcPoseInWorld(self.context)
             X = (X_WF.rotation().matrix(), X_WF.translation().copy())
             self._cache[key] = X
@@ -258,6 +294,15 @@ class Task:
         """(J, b) with b = gain * e + feedforward, the task's row block."""
         J, e = self.evaluate(kin)
         return J, self.gain * e + self.feedforward
+
+    def constant_jacobian(self, kin: RobotKinematics) -> Optional[np.ndarray]:
+        """J if it is the same at every configuration of kin (then a solver
+        may keep it and ask only for `rhs`), else None."""
+        return None
+
+    def rhs(self, kin: RobotKinematics) -> np.ndarray:
+        """b = gain * e + feedforward alone (for a constant Jacobian)."""
+        return self.target(kin)[1]
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}({self.name!r}, dim={self.dim}, gain={self.gain}, "
@@ -364,39 +409,70 @@ class BaseTask(Task):
         self.height_ref = 0.0
         self.R_WB_ref = np.eye(3)
         self._frame_rows = np.array([5, 0, 1, 2])[self.rows]
+        self._all_rows = len(self.rows) == len(BASE_ROWS) and bool(
+            np.array_equal(self.rows, np.arange(len(BASE_ROWS))))
 
     def set_reference(self, base_ref: np.ndarray) -> None:
         """base_ref (4,): height [m], roll, pitch, yaw [rad]."""
-        self.height_ref = float(base_ref[0])
-        self.R_WB_ref = rpy_to_rotation(base_ref[1:4])
+        h, roll, pitch, yaw = np.asarray(base_ref, dtype=float).tolist()
+        self.height_ref = h
+        self.R_WB_ref = rpy_to_rotation((roll, pitch, yaw))
 
     def hold_current(self, kin: RobotKinematics) -> None:
         R, p = kin.frame_pose(self.frame)
         self.height_ref = float(p[2])
         self.R_WB_ref = R.copy()
 
-    def evaluate(self, kin: RobotKinematics) -> tuple[np.ndarray, np.ndarray]:
+    def _error(self, kin: RobotKinematics) -> np.ndarray:
         R_WB, p_WB = kin.frame_pose(self.frame)
-        J = kin.frame_jacobian(self.frame)
-        r = rotation_log(self.R_WB_ref @ R_WB.T)
-        e = np.array([self.height_ref - p_WB[2], r[0], r[1], r[2]])
-        return J[self._frame_rows], e[self.rows]
+        rx, ry, rz = rotation_log(self.R_WB_ref @ R_WB.T).tolist()
+        e = np.array([self.height_ref - float(p_WB[2]), rx, ry, rz])
+        return e if self._all_rows else e[self.rows]
+
+    def evaluate(self, kin: RobotKinematics) -> tuple[np.ndarray, np.ndarray]:
+        return kin.frame_jacobian(self.frame)[self._frame_rows], self._error(kin)
+
+    def constant_jacobian(self, kin: RobotKinematics) -> Optional[np.ndarray]:
+        """The base's rows of v itself when kin reads the base from q."""
+        return kin.frame_jacobian(self.frame)[self._frame_rows] if kin.base_from_q else None
+
+    def rhs(self, kin: RobotKinematics) -> np.ndarray:
+        return self.gain * self._error(kin) + self.feedforward
+
+
+class JointReference:
+    """Joint references of posture tasks: q (32,) [rad] and qdot (32,)
+    [rad/s] or None (zero rates), in JOINT_NAMES order; copied on
+    construction. Several posture tasks given the same object
+    (`PostureTask.set_shared_reference`) let a solver fill all their rows in
+    one pass (HierarchicalQp does)."""
+
+    __slots__ = ("q", "qdot")
+
+    def __init__(self, q: np.ndarray, qdot: Optional[np.ndarray] = None) -> None:
+        self.q = np.array(q, dtype=float)
+        self.qdot = None if qdot is None else np.array(qdot, dtype=float)
+        if self.q.shape != (32,) or (self.qdot is not None and self.qdot.shape != (32,)):
+            raise ValueError(f"a joint reference needs 32 values, got {self.q.shape} and "
+                             f"{None if self.qdot is None else self.qdot.shape}")
 
 
 class PostureTask(Task):
     """Joint angles of a subset of the 32 joints: q_ref - q [rad]; feed-forward
-    the reference rate qdot_ref [rad/s]. Constant Jacobian (selection)."""
+    the reference rate qdot_ref [rad/s]. Constant Jacobian (selection). The
+    reference is a JointReference over all 32 joints (the task reads its rows)."""
 
     def __init__(self, name: str, kin: RobotKinematics, joint_indices: Sequence[int], *,
                  gain: float, weight: float = 1.0) -> None:
         idx = np.asarray(joint_indices, dtype=int)
         if idx.size == 0 or len(set(idx.tolist())) != idx.size:
             raise ValueError(f"task {name}: joint indices must be non-empty and distinct")
-        super().__init__(name, idx.size, gain, weight)
         self.joint_indices = idx
-        self.q_ref = np.zeros(idx.size)
+        self.reference = JointReference(np.zeros(32))
+        super().__init__(name, idx.size, gain, weight)
         self._J = np.zeros((idx.size, kin.num_velocities))
         self._J[np.arange(idx.size), NUM_BASE_V + idx] = 1.0
+        self._J.setflags(write=False)
 
     @staticmethod
     def joints_of(icub: IcubModel, groups: Sequence[str] = (),
@@ -416,22 +492,46 @@ class PostureTask(Task):
 
     def set_reference(self, q_ref: np.ndarray, qdot_ref: Optional[np.ndarray] = None) -> None:
         """q_ref, qdot_ref: either (32,) (the task takes its rows) or (dim,)."""
-        self.q_ref = self._rows_of(q_ref)
-        self.feedforward = np.zeros(self.dim) if qdot_ref is None else self._rows_of(qdot_ref)
+        self.reference = JointReference(self._full(q_ref),
+                                        None if qdot_ref is None else self._full(qdot_ref))
 
-    def _rows_of(self, x: np.ndarray) -> np.ndarray:
+    def set_shared_reference(self, reference: JointReference) -> None:
+        """Track `reference` (kept, not copied: set a new one to change it)."""
+        self.reference = reference
+
+    def _full(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         if x.size == 32:  # a full joint vector in JOINT_NAMES order
-            return x[self.joint_indices]
-        if x.size == self.dim:
-            return x.copy()
+            return x.reshape(32)
+        if x.size == self.dim:  # this task's rows; the other joints' values unused
+            full = np.zeros(32)
+            full[self.joint_indices] = x.reshape(self.dim)
+            return full
         raise ValueError(f"task {self.name}: expected 32 or {self.dim} values, got {x.size}")
+
+    @property
+    def q_ref(self) -> np.ndarray:
+        """(dim,) the reference angles of the task's joints [rad]."""
+        return self.reference.q.take(self.joint_indices)
+
+    @property
+    def feedforward(self) -> np.ndarray:
+        """(dim,) the reference rates of the task's joints [rad/s]."""
+        qdot = self.reference.qdot
+        return np.zeros(self.dim) if qdot is None else qdot.take(self.joint_indices)
+
+    @feedforward.setter
+    def feedforward(self, value: np.ndarray) -> None:
+        self.reference = JointReference(self.reference.q, self._full(value))
 
     def hold_current(self, kin: RobotKinematics) -> None:
         self.set_reference(kin.joint_positions())
 
     def evaluate(self, kin: RobotKinematics) -> tuple[np.ndarray, np.ndarray]:
         return self._J, self.q_ref - kin.joint_positions().take(self.joint_indices)
+
+    def constant_jacobian(self, kin: RobotKinematics) -> Optional[np.ndarray]:
+        return self._J
 
 
 # ---------------------------------------------------------------- limits
@@ -474,7 +574,7 @@ class JointLimits:
 
 __all__ = [
     "BASE_ROWS", "COM_ROWS", "FRAME_ROWS", "BaseTask", "ComTask", "FramePoseTask",
-    "JointLimits", "PostureTask", "RobotKinematics", "Task", "quat_exp",
+    "JointLimits", "JointReference", "PostureTask", "RobotKinematics", "Task", "quat_exp",
     "quat_multiply", "quat_to_rotation", "rotation_log", "rotation_to_quat",
     "rpy_to_rotation",
 ]

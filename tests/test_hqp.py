@@ -22,6 +22,7 @@ from icub_teleop.tasks import (
     ComTask,
     FramePoseTask,
     JointLimits,
+    JointReference,
     PostureTask,
     RobotKinematics,
 )
@@ -194,6 +195,47 @@ def random_references(tasks, kin, rng, beyond: float = 1.0):
     R, p = kin.frame_pose(kin.base_frame)
     tasks["base"].set_reference(np.array([p[2] + rng.uniform(-0.2, 0.1), *rng.uniform(-0.5, 0.5, 2),
                                           np.pi + rng.uniform(-0.5, 0.5)]))
+
+
+def test_rows_filled_in_one_pass_are_the_tasks_own(kin):
+    """The cascade's rows (the constant ones written once, the posture
+    tasks' b in one pass from a shared JointReference) equal the tasks' own
+    target() rows, also after solve_rows() replaced them, and give the same
+    velocities as references of their own."""
+    rng = np.random.default_rng(23)
+    tasks = paper_tasks(kin)
+    limits = JointLimits.from_model(kin.icub, 0.5)
+    hqp = HierarchicalQp.from_stack(PAPER, tasks, 38, np.arange(6, 38), solver="hdaqp")
+    q0 = start(kin)
+    for t in ("lFoot", "rFoot"):
+        tasks[t].hold_current(kin)
+    postures = [t for t in tasks.values() if isinstance(t, PostureTask)]
+    for trial in range(4):
+        q = q0.copy()
+        q[kin.joint_q_index] = rng.uniform(kin.icub.q_lower, kin.icub.q_upper)
+        kin.set_positions(q)
+        random_references(tasks, kin, rng, beyond=0.2)
+        own = [(t.q_ref, t.feedforward) for t in postures]
+        lo, hi = limits.velocity_bounds(kin.joint_positions(), DT)
+        hqp.warm_start(np.zeros(38))  # the same start for both solves (hdaqp depends on it)
+        a = hqp.solve(kin, lo, hi)
+        A_own, b_own = hqp._A.copy(), hqp._b.copy()
+        for t, sl in hqp._slices:
+            J, b = t.target(kin)
+            np.testing.assert_array_equal(A_own[sl], J, err_msg=t.name)
+            np.testing.assert_array_equal(b_own[sl], b, err_msg=t.name)
+        shared = JointReference(rng.uniform(-1, 1, 32), rng.uniform(-1, 1, 32))
+        for t, (q_ref, qd_ref) in zip(postures, own):
+            shared.q[t.joint_indices], shared.qdot[t.joint_indices] = q_ref, qd_ref
+        for t in postures:
+            t.set_shared_reference(shared)
+        if trial % 2:  # rows given directly in between: the next solve writes its own again
+            hqp.solve_rows(np.ones_like(A_own), np.ones_like(b_own), lo, hi)
+        hqp.warm_start(np.zeros(38))
+        b_ = hqp.solve(kin, lo, hi)
+        np.testing.assert_array_equal(hqp._A, A_own)
+        np.testing.assert_array_equal(hqp._b, b_own)
+        np.testing.assert_array_equal(b_.v, a.v)
 
 
 @pytest.mark.parametrize("solver", [s for s in SOLVERS if s != "hdaqp"])

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from pydrake.math import RollPitchYaw
+from pydrake.multibody.tree import JacobianWrtVariable
 
 from icub_teleop.diff_ik_controller import MakeKinematicPlant
 from icub_teleop.tasks import (
@@ -10,6 +11,7 @@ from icub_teleop.tasks import (
     ComTask,
     FramePoseTask,
     JointLimits,
+    JointReference,
     PostureTask,
     RobotKinematics,
     quat_exp,
@@ -84,6 +86,61 @@ def test_com_jacobian_from_the_mass_matrix_is_drakes(kin):
     for _ in range(5):
         kin.set_positions(random_configuration(kin, rng))
         np.testing.assert_allclose(kin.com_jacobian(), kin.com_jacobian_drake(), atol=1e-12)
+
+
+def test_base_pose_and_jacobian_from_q_are_drakes(kin):
+    """The base's pose read from q and its constant Jacobian (v's first six
+    rows) equal Drake's CalcPoseInWorld and CalcJacobianSpatialVelocity at
+    random configurations, and the base task's rows are that constant."""
+    assert kin.base_from_q
+    rng = np.random.default_rng(17)
+    base = BaseTask("base", kin, gain=1.0)
+    J_const = base.constant_jacobian(kin)
+    for _ in range(5):
+        kin.set_positions(random_configuration(kin, rng))
+        R, p = kin.frame_pose(kin.base_frame)
+        X = kin.base_frame.CalcPoseInWorld(kin.context)
+        np.testing.assert_allclose(R, X.rotation().matrix(), rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(p, X.translation())
+        J = kin.plant.CalcJacobianSpatialVelocity(
+            kin.context, JacobianWrtVariable.kV, kin.base_frame, np.zeros(3),
+            kin.world_frame, kin.world_frame).take(kin.v_columns, axis=1)
+        np.testing.assert_allclose(kin.frame_jacobian(kin.base_frame), J, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(base.evaluate(kin)[0], J_const, rtol=0, atol=0)
+        base.set_reference(np.array([0.5, 0.1, -0.2, 0.3]))
+        np.testing.assert_array_equal(base.rhs(kin), base.target(kin)[1])
+
+
+def test_posture_references_shared_or_own_give_the_same_rows(kin):
+    """A JointReference shared by several posture tasks, a (32,) and a
+    (dim,) reference of their own: the same Jacobian rows and b."""
+    rng = np.random.default_rng(19)
+    icub = kin.icub
+    kin.set_positions(random_configuration(kin, rng))
+    q_ref, qd_ref = rng.uniform(icub.q_lower, icub.q_upper), rng.uniform(-1, 1, 32)
+    shared = JointReference(q_ref, qd_ref)
+    a = PostureTask("a", kin, PostureTask.joints_of(icub, ["torso", "head"]), gain=3.0)
+    b = PostureTask("b", kin, PostureTask.joints_of(icub, ["left_arm"]), gain=5.0)
+    a.set_shared_reference(shared)
+    rhs_a = a.target(kin)[1]
+    for t in (a, b):
+        t.set_shared_reference(shared)
+        J, rhs = t.target(kin)
+        idx = t.joint_indices
+        t.set_reference(q_ref, qd_ref)
+        np.testing.assert_array_equal(t.target(kin)[1], rhs)
+        t.set_reference(q_ref[idx], qd_ref[idx])
+        np.testing.assert_array_equal(t.target(kin)[1], rhs)
+        np.testing.assert_array_equal(t.q_ref, q_ref[idx])
+        np.testing.assert_array_equal(t.feedforward, qd_ref[idx])
+        np.testing.assert_array_equal(t.constant_jacobian(kin), J)
+    q_ref[:] = 0.0  # JointReference copied it
+    a.set_shared_reference(shared)
+    np.testing.assert_array_equal(a.target(kin)[1], rhs_a)
+    with pytest.raises(ValueError, match="32 values"):
+        JointReference(np.zeros(31))
+    with pytest.raises(ValueError, match="expected 32 or"):
+        a.set_reference(np.zeros(5))
 
 
 def test_position_errors_are_exact_differences_with_any_reference(kin):
