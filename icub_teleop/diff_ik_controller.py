@@ -317,6 +317,9 @@ class DifferentialIkController(LeafSystem):
         q_default = plant.GetPositions(plant.CreateDefaultContext())
         self._q_default = q_default
         self._anchor_key = b""
+        self._status_out = np.zeros(2 * L + 3)  # _tick's output buffers
+        self._cmd_out = np.zeros(64)
+        self._v_min = -icub.v_limit
 
         self._plant_state = self.DeclareVectorInputPort("plant_state", nq + nv)
         self._q_desired = self.DeclareVectorInputPort("q_desired", 32)
@@ -537,21 +540,22 @@ class DifferentialIkController(LeafSystem):
 
     def _tick(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         t0 = time.perf_counter()
-        q_own = context.get_discrete_state(self._q_index).value()
-        cmd = context.get_discrete_state(self._cmd_index).value()
-        status = context.get_discrete_state(self._status_index).value()
-        anchors = context.get_discrete_state(self._anchor_index).value()
-        switch = np.array(context.get_discrete_state(self._switch_index).value())
+        state = context.get_discrete_state()
+        q_own = state.get_value(self._q_index)  # read-only views of the context's state
+        status = state.get_value(self._status_index)
+        anchors = state.get_value(self._anchor_index)
+        switch = state.get_value(self._switch_index)
         L = self.num_levels
-        fallbacks = status[2 * L + 1]
-        solver_fallbacks = status[2 * L + 2]
+        fallbacks = float(status[2 * L + 1])
+        solver_fallbacks = float(status[2 * L + 2])
         if self.mode is IntegrationMode.MEASURED:
             q = np.array(self._plant_state.Eval(context)[:self.nq])
         else:
             q = np.array(q_own)
+        q_finite = bool(np.isfinite(q).all())
         active = int(switch[0])
         k = self._requested_stack(context, active)
-        if k != active and np.isfinite(q).all():
+        if k != active and q_finite:
             # switch: from the configuration and command as they are; the new
             # cascade starts from the last solution, added tasks blend in
             hqp_new = self.hqps[k]
@@ -560,43 +564,49 @@ class DifferentialIkController(LeafSystem):
                 hqp_new.warm_start(v_last)
             switch = np.concatenate([[k, active, context.get_time()],
                                      self._switch_record(context, anchors, q, v_last)])
-            discrete_state.get_mutable_vector(self._switch_index).SetFromVector(switch)
+            discrete_state.set_value(self._switch_index, switch)
             active = k
         hqp = self.hqps[active]
-        ok = np.ones(L)
-        residual = np.zeros(L)
+        # the new status and command are written into these buffers, which
+        # set_value copies into the state
+        out, cmd_out = self._status_out, self._cmd_out
         solved = False
-        if self._references(context, anchors, switch) and np.isfinite(q).all():
+        if self._references(context, anchors, switch) and q_finite:
             kin = self.kin
             kin.set_positions(q)
             lo, hi = self.limits.velocity_bounds(kin.joint_positions(), self.dt)
             res = hqp.solve(kin, lo, hi)
             n = hqp.num_levels
-            ok[:n] = res.ok.astype(float)
-            residual[:n] = res.residual
+            out[:2 * L] = 0.0
+            out[n:L] = 1.0  # levels a shorter stack does not have
+            out[:n] = res.ok
+            out[L:L + n] = res.residual
             solved = res.success
-            solver_fallbacks += int(res.fallback.sum())
+            solver_fallbacks += np.count_nonzero(res.fallback)
         else:
-            ok[:] = 0.0
-            residual[:] = np.nan
+            out[:L] = 0.0
+            out[L:2 * L] = np.nan
         if solved:
             v = res.v
             q_next = self.kin.integrate(q, v, self.dt)
-            jq = self.kin.joint_q_index
             # np.clip as minimum(maximum()), without its overhead
-            q_cmd = np.minimum(np.maximum(q_next[jq], self.icub.q_lower), self.icub.q_upper)
-            v_cmd = (np.minimum(np.maximum(v[6:], -self.icub.v_limit), self.icub.v_limit)
-                     if self.config.velocity_feedforward else np.zeros(32))
-            new_cmd = np.concatenate([q_cmd, v_cmd])
+            np.minimum(np.maximum(q_next.take(self.kin.joint_q_index), self.icub.q_lower),
+                       self.icub.q_upper, out=cmd_out[:32])
+            if self.config.velocity_feedforward:
+                np.minimum(np.maximum(v[6:], self._v_min), self.icub.v_limit, out=cmd_out[32:])
+            else:
+                cmd_out[32:] = 0.0
         else:
             fallbacks += 1
             q_next = np.array(q_own)
-            new_cmd = np.concatenate([cmd[:32], np.zeros(32)])
-        discrete_state.get_mutable_vector(self._q_index).SetFromVector(q_next)
-        discrete_state.get_mutable_vector(self._cmd_index).SetFromVector(new_cmd)
-        tick_ms = (time.perf_counter() - t0) * 1e3
-        discrete_state.get_mutable_vector(self._status_index).SetFromVector(
-            np.concatenate([ok, residual, [tick_ms, fallbacks, solver_fallbacks]]))
+            cmd_out[:32] = state.get_value(self._cmd_index)[:32]
+            cmd_out[32:] = 0.0
+        discrete_state.set_value(self._q_index, q_next)
+        discrete_state.set_value(self._cmd_index, cmd_out)
+        out[2 * L + 1] = fallbacks
+        out[2 * L + 2] = solver_fallbacks
+        out[2 * L] = (time.perf_counter() - t0) * 1e3  # tick [ms]
+        discrete_state.set_value(self._status_index, out)
         return EventStatus.Succeeded()
 
 
