@@ -455,7 +455,7 @@ class DifferentialIkController(LeafSystem):
     def _references(self, context: Context, anchors: np.ndarray,
                     switch: np.ndarray) -> bool:
         """Set every task's reference; False if a used reference is not finite."""
-        blending, (a, da, b, db) = self._blend(context.get_time(), switch)
+        blending, (a, da, b_blend, db) = self._blend(context.get_time(), switch)
         rec = switch[3:]
         nf = len(self._frames)
         offsets = self._feet_offset.HasValue(context)
@@ -473,7 +473,7 @@ class DifferentialIkController(LeafSystem):
             for i, (t, (R, p, V)) in enumerate(zip(self._frames, frames)):
                 if t.name in blending:  # from its pose and velocity at the switch
                     e, dv = rec[12 * i:12 * i + 6], rec[12 * i + 6:12 * i + 12]
-                    d = a * e + b * dv
+                    d = a * e + b_blend * dv
                     R = quat_to_rotation(quat_exp(d[:3])) @ R
                     p = p + d[3:]
                     V = V + da * e + db * dv
@@ -482,8 +482,18 @@ class DifferentialIkController(LeafSystem):
         q_des, qd_des = self._posture_references(context, anchors)
         active = self._stack_tasks[int(switch[0])]
         rows = self._posture_rows[int(switch[0])]
-        if not np.isfinite(q_des[rows]).all() or (
-                qd_des is not None and not np.isfinite(qd_des[rows]).all()):
+        used = [q_des.take(rows)] if qd_des is None else [q_des.take(rows), qd_des.take(rows)]
+        p = v = b = None
+        if self._coms:
+            p = (self._p_com.Eval(context) if self._p_com.HasValue(context)
+                 else anchors[self._a_com][self._com_rows])
+            v = self._v_com.Eval(context) if self._v_com.HasValue(context) else None
+            used += [p] if v is None else [p, v]
+        if self._bases:
+            b = (self._base_ref.Eval(context) if self._base_ref.HasValue(context)
+                 else anchors[self._a_base])
+            used.append(b)
+        if not np.isfinite(np.concatenate(used)).all():  # one test of every value used
             return False
         shared = JointReference(q_des, qd_des)  # one for all: the HQP fills them in one pass
         for t in self._postures:
@@ -492,24 +502,13 @@ class DifferentialIkController(LeafSystem):
             if t.name in blending:
                 e, dv = rec[12 * nf:12 * nf + 32], rec[12 * nf + 32:]
                 qd = np.zeros(32) if qd_des is None else qd_des
-                t.set_reference(q_des + a * e + b * dv, qd + da * e + db * dv)
+                t.set_reference(q_des + a * e + b_blend * dv, qd + da * e + db * dv)
             else:
                 t.set_shared_reference(shared)
-        if self._coms:
-            p = (self._p_com.Eval(context) if self._p_com.HasValue(context)
-                 else anchors[self._a_com][self._com_rows])
-            v = self._v_com.Eval(context) if self._v_com.HasValue(context) else None
-            if not np.isfinite(p).all() or (v is not None and not np.isfinite(v).all()):
-                return False
-            for t in self._coms:
-                t.set_reference(p, v)
-        if self._bases:
-            b = (self._base_ref.Eval(context) if self._base_ref.HasValue(context)
-                 else anchors[self._a_base])
-            if not np.isfinite(b).all():
-                return False
-            for t in self._bases:
-                t.set_reference(b)
+        for t in self._coms:
+            t.set_reference(p, v)
+        for t in self._bases:
+            t.set_reference(b)
         return True
 
     def _requested_stack(self, context: Context, current: int) -> int:

@@ -770,7 +770,7 @@ class HierarchicalQp:
         for task, sl in self._slices:
             J = task.constant_jacobian(kin)
             if J is None:
-                self._dynamic.append((task, sl))
+                self._dynamic.append((task, self._A[sl], self._b[sl]))  # views, filled per tick
                 continue
             self._A[sl] = J
             (postures if isinstance(task, PostureTask) else self._constant).append((task, sl))
@@ -802,11 +802,9 @@ class HierarchicalQp:
         t0 = time.perf_counter()
         if self._plan_kin is not kin:
             self._plan(kin)
-        A, b = self._A, self._b
-        for task, sl in self._dynamic:
-            J, bt = task.target(kin)
-            A[sl] = J
-            b[sl] = bt
+        b = self._b
+        for task, A_rows, b_rows in self._dynamic:
+            task.fill(kin, A_rows, b_rows)
         for task, sl in self._constant:
             b[sl] = task.rhs(kin)
         if self._postures:

@@ -211,6 +211,20 @@ class RobotKinematics:
             self._cache[key] = J
         return J
 
+    def frame_jacobian_into(self, frame: Frame, out: np.ndarray) -> None:
+        """frame_jacobian(frame) written into out (6, 38), without caching it."""
+        J = self._cache.get(("J", frame))
+        if J is not None or (frame is self.base_frame and self.base_from_q):
+            out[...] = self.frame_jacobian(frame)
+            return
+        J = self.plant.CalcJacobianSpatialVelocity(
+            self.context, JacobianWrtVariable.kV, frame, self._zero,
+            self.world_frame, self.world_frame)
+        if self._all_columns:
+            out[...] = J
+        else:
+            np.take(J, self.v_columns, axis=1, out=out)
+
     def frame_pose(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
         """(R_WF (3, 3), p_WF (3,)) of `frame` [m]."""
         key = ("X", frame)
@@ -220,8 +234,8 @@ class RobotKinematics:
                 X = (quat_to_rotation(self.q[self.quat_slice]), self.q[self.pos_slice].copy())
                 self._cache[key] = X
                 return X
-            X_WF = frame.CalcPoseInWorld(self.context)
-            X = (X_WF.rotation().matrix(), X_WF.translation().copy())
+            X_WF = frame.CalcPoseInWorld(self.context).GetAsMatrix34()
+            X = (X_WF[:, :3], X_WF[:, 3])
             self._cache[key] = X
         return X
 
@@ -260,7 +274,7 @@ class RobotKinematics:
         quat = quat_multiply(quat_exp(v[0:3] * dt), q[self.quat_slice])
         q_next[self.quat_slice] = quat / math.sqrt(quat.dot(quat))  # / np.linalg.norm
         q_next[self.pos_slice] = q[self.pos_slice] + v[3:6] * dt
-        q_next[self.joint_q_index] = q[self.joint_q_index] + v[NUM_BASE_V:] * dt
+        q_next[self.joint_q_index] = q.take(self.joint_q_index) + v[NUM_BASE_V:] * dt
         return q_next
 
 
@@ -303,6 +317,12 @@ class Task:
     def rhs(self, kin: RobotKinematics) -> np.ndarray:
         """b = gain * e + feedforward alone (for a constant Jacobian)."""
         return self.target(kin)[1]
+
+    def fill(self, kin: RobotKinematics, J_out: np.ndarray, b_out: np.ndarray) -> None:
+        """Write the task's (J, b) into the solver's rows J_out (dim, 38), b_out (dim,)."""
+        J, b = self.target(kin)
+        J_out[...] = J
+        b_out[...] = b
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}({self.name!r}, dim={self.dim}, gain={self.gain}, "
@@ -363,6 +383,17 @@ class FramePoseTask(Task):
             return J, e
         return J[self.rows], e[self.rows]
 
+    def fill(self, kin: RobotKinematics, J_out: np.ndarray, b_out: np.ndarray) -> None:
+        if self.local or not self._all_rows:
+            super().fill(kin, J_out, b_out)
+            return
+        # target()'s arithmetic, written in place (the same bits)
+        R_WF, p_WF = kin.frame_pose(self.frame)
+        kin.frame_jacobian_into(self.frame, J_out)
+        np.multiply(self.gain, rotation_log(self.R_WF_ref @ R_WF.T), out=b_out[:3])
+        np.multiply(self.gain, self.p_WF_ref - p_WF, out=b_out[3:])
+        b_out += self.feedforward
+
 
 class ComTask(Task):
     """Centre of mass position in world: rows of p_WCoM_ref - p_WCoM [m]
@@ -392,6 +423,11 @@ class ComTask(Task):
 
     def evaluate(self, kin: RobotKinematics) -> tuple[np.ndarray, np.ndarray]:
         return kin.com_jacobian()[self.rows], self.p_ref - kin.com_position()[self.rows]
+
+    def fill(self, kin: RobotKinematics, J_out: np.ndarray, b_out: np.ndarray) -> None:
+        np.take(kin.com_jacobian(), self.rows, axis=0, out=J_out)
+        np.multiply(self.gain, self.p_ref - kin.com_position().take(self.rows), out=b_out)
+        b_out += self.feedforward
 
 
 class BaseTask(Task):
