@@ -684,6 +684,11 @@ class HierarchicalQp:
         self.levels = [[(t, float(w)) for t, w in lev] for lev in levels]
         self.n = int(num_velocities)
         self.bounded = np.asarray(bounded, dtype=int)
+        # as a slice when contiguous (the floating base first: 6..n-1)
+        contiguous = self.bounded.size > 0 and np.array_equal(
+            self.bounded, np.arange(self.bounded[0], self.bounded[0] + self.bounded.size))
+        self._bounded_index = (slice(int(self.bounded[0]), int(self.bounded[-1]) + 1)
+                               if contiguous else self.bounded)
         self.damping = float(damping)
         self.solver = solver
         dims = [sum(t.dim for t, _ in lev) for lev in self.levels]
@@ -822,8 +827,8 @@ class HierarchicalQp:
 
     def _solve_rows(self, lower: np.ndarray, upper: np.ndarray, jac_ms: float) -> HqpResult:
         lo_all, hi_all = self._lower, self._upper
-        lo_all[self.bounded] = lower
-        hi_all[self.bounded] = upper
+        lo_all[self._bounded_index] = lower
+        hi_all[self._bounded_index] = upper
         if self.solver == "hdaqp":
             x, ok, fallback, iters, level_ms, degraded = self._hierarchy()
         else:

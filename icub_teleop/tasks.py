@@ -223,7 +223,7 @@ class RobotKinematics:
         if self._all_columns:
             out[...] = J
         else:
-            np.take(J, self.v_columns, axis=1, out=out)
+            J.take(self.v_columns, axis=1, out=out)
 
     def frame_pose(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
         """(R_WF (3, 3), p_WF (3,)) of `frame` [m]."""
@@ -425,7 +425,7 @@ class ComTask(Task):
         return kin.com_jacobian()[self.rows], self.p_ref - kin.com_position()[self.rows]
 
     def fill(self, kin: RobotKinematics, J_out: np.ndarray, b_out: np.ndarray) -> None:
-        np.take(kin.com_jacobian(), self.rows, axis=0, out=J_out)
+        kin.com_jacobian().take(self.rows, axis=0, out=J_out)
         np.multiply(self.gain, self.p_ref - kin.com_position().take(self.rows), out=b_out)
         b_out += self.feedforward
 
