@@ -129,7 +129,7 @@ def main(argv=None) -> int:
 
     args = make_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-    from icub_teleop.motion.model import MotionDataError
+    from .motion.model import MotionDataError
     try:
         rc = _resolve(args.func)(args)
     except KeyboardInterrupt:

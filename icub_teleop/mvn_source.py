@@ -43,9 +43,9 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
-from icub_teleop.motion.model import HumanFrame, HumanMotion
-from icub_teleop.motion.protocol import DEFAULT_PORT
-from icub_teleop.motion.udp import DRAIN_MODES, MvnReceiver
+from .motion.model import HumanFrame, HumanMotion
+from .motion.protocol import DEFAULT_PORT
+from .motion.udp import DRAIN_MODES, MvnReceiver
 
 STATUS_SAMPLE_AGE = 0
 STATUS_FRESH = 1

@@ -98,7 +98,7 @@ from pydrake.solvers import (
     SolverOptions,
 )
 
-from icub_teleop.polygon import (
+from .polygon import (
     DegeneratePolygonError,
     SupportPolygon,
     centroid,

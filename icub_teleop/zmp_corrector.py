@@ -43,8 +43,8 @@ from pydrake.systems.framework import (
     LeafSystem,
 )
 
-from icub_teleop.polygon import SupportPolygon
-from icub_teleop.zmp import CorrectorState, ZmpCorrection, ZmpCorrectorConfig
+from .polygon import SupportPolygon
+from .zmp import CorrectorState, ZmpCorrection, ZmpCorrectorConfig
 
 __all__ = ["ZmpCorrector"]
 

@@ -23,9 +23,9 @@ def _accepted() -> str:
 def _module(name: str, what: str):
     """Import icub_teleop.motion.<name> lazily, with a clear error if absent."""
     try:
-        return importlib.import_module(f"icub_teleop.motion.{name}")
+        return importlib.import_module(f".{name}", __package__)
     except ModuleNotFoundError as e:
-        if e.name != f"icub_teleop.motion.{name}":
+        if e.name != f"{__package__}.{name}":
             raise
         raise MotionDataError(
             f"{what} support is not available: module icub_teleop.motion.{name}"
