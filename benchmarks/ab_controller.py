@@ -28,14 +28,21 @@ from .bench_controller import run_alternating
 REPO = Path(__file__).resolve().parent.parent
 
 
-def export_revision(rev: str, into: Path) -> str:
-    """git archive `rev`'s icub_teleop/ and models/ into `into`, the package
-    renamed icub_teleop_rev (its imports within itself are relative); its
-    module name."""
-    archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "icub_teleop", "models"],
+def export_revision(rev: str, into: Path, folders: tuple = ("icub_teleop", "models")) -> str:
+    """git archive `rev`'s `folders` (the package and its data) into `into`,
+    the package renamed icub_teleop_rev; its module name. Revisions before
+    the package imported itself only relatively (a8bc1ca) are made to by
+    rewriting its absolute imports of itself."""
+    archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, *folders],
                              check=True, capture_output=True).stdout
     subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
     shutil.move(str(into / "icub_teleop"), str(into / "icub_teleop_rev"))
+    for f in (into / "icub_teleop_rev").rglob("*.py"):
+        text = f.read_text()
+        new = (text.replace("from icub_teleop.", "from icub_teleop_rev.")
+               .replace('f"icub_teleop.motion.', 'f"icub_teleop_rev.motion.'))
+        if new != text:
+            f.write_text(new)
     return "icub_teleop_rev"
 
 
