@@ -1,10 +1,11 @@
 """2. Closed-loop simulation: the real-time factor of the `squat` scenario
 (plant 1 ms SAP with contact, controller 4 ms), against the controller
 period (1, 2, 4, 10 ms: controller, mapper, ZMP corrector and MvnSource
-together) and the contact approximation (sap, lagged); baseline: the plant
-alone (the `stand` scenario: PD holding the start posture, the balance
-monitor and its loggers) in the same process. The controller's QP solver
-(the default `daqp` against the exact `active_set`, alternating runs). And where the time goes:
+together), the contact approximation (sap, lagged) and the plant's step
+(2 ms against DESIGN's 1 ms); baseline: the plant alone (the `stand`
+scenario: PD holding the start posture, the balance monitor and its
+loggers) in the same process. The controller's QP solver (the default
+`hdaqp` against the per-level `daqp`, alternating runs). And where the time goes:
 each teleop system's thread CPU time per tick inside the squat run, and a
 cProfile of it.
 
@@ -23,6 +24,7 @@ import time
 from .common import Timer, log, quiet, ratio, stats
 
 PERIODS_S = (0.001, 0.002, 0.004, 0.010)
+PLANT_STEPS_S = (0.002,)  # besides DESIGN's 1 ms: what a larger SAP step would buy
 TARGET_RTF = 1.0
 
 
@@ -38,7 +40,7 @@ SYSTEM_UPDATES = (
 
 
 def _scenario(name: str, period_s: float | None = None, contact: str | None = None,
-              solver: str | None = None):
+              solver: str | None = None, time_step: float | None = None):
     from icub_teleop.kinematic import with_periods
     from icub_teleop.scenario import load_scenario
 
@@ -51,6 +53,8 @@ def _scenario(name: str, period_s: float | None = None, contact: str | None = No
         sc.plant_config.discrete_contact_approximation = contact  # a fresh scenario's
     if solver is not None:
         sc.controller = dataclasses.replace(sc.controller, solver=solver)
+    if time_step is not None:  # the plant's (DESIGN: 1 ms)
+        sc.plant_config.time_step = time_step
     return sc
 
 
@@ -183,6 +187,11 @@ def run(quick: bool = False) -> dict:
             details["contact"][c] = _series(_scenario("squat", contact=c), sweep_s, repeats)
             details["contact"][f"stand_{c}"] = _series(_scenario("stand", contact=c), sweep_s,
                                                        repeats)
+        details["plant_step"] = {}
+        for ts in PLANT_STEPS_S:
+            log(f"closed loop: squat, plant step {ts * 1e3:g} ms, {repeats} x {sweep_s} s")
+            details["plant_step"][ts] = _series(_scenario("squat", time_step=ts), sweep_s,
+                                                repeats)
         default_solver = _scenario("squat").controller.solver
         other = "active_set" if default_solver == "daqp" else "daqp"
         log(f"closed loop: squat, solver {default_solver} (default) vs {other}, "
@@ -222,6 +231,11 @@ def run(quick: bool = False) -> dict:
         rows.append(dict(group=g, figure=f"  squat, contact {c}", unit="x", **_dist(r["rtf"]),
                          baseline=f"stand[{c}] {b['rtf']['median']:.2f}",
                          ratio=ratio(r["rtf"], b["rtf"]),
+                         note="fell" if any(r["fell"]) else None))
+    for ts, r in details["plant_step"].items():
+        rows.append(dict(group=g, figure=f"  squat, plant step {ts * 1e3:g} ms", unit="x",
+                         **_dist(r["rtf"]), baseline="1 ms (periods 4 ms row)",
+                         ratio=ratio(r["rtf"], details["period"][0.004]["rtf"]),
                          note="fell" if any(r["fell"]) else None))
     sv, d = details["solver"], details["solver_default"]
     for solver in sv:
