@@ -663,7 +663,7 @@ class HqpResult:
     degraded: np.ndarray
     # v is a solution: every level solved or (below the first) kept the
     # level above's optimum, and v is finite
-    success: bool = False
+    success: bool
 
 
 class HierarchicalQp:

@@ -170,9 +170,7 @@ class RobotKinematics:
         q[self.pos_slice] += [0.1, -0.2, 0.05]
         self.plant.SetPositions(self.context, q)
         X = self.base_frame.CalcPoseInWorld(self.context)
-        J = self._columns(self.plant.CalcJacobianSpatialVelocity(
-            self.context, JacobianWrtVariable.kV, self.base_frame, self._zero,
-            self.world_frame, self.world_frame))
+        J = self._columns(self._plant_jacobian(self.base_frame))
         self.plant.SetPositions(self.context, q0)
         return bool(np.allclose(X.rotation().matrix(), quat_to_rotation(q[self.quat_slice]),
                                 rtol=0.0, atol=1e-12)
@@ -194,6 +192,12 @@ class RobotKinematics:
         """(32,) joint angles [rad] in JOINT_NAMES order (read-only, for this configuration)."""
         return self._q_joints
 
+    def _plant_jacobian(self, frame: Frame) -> np.ndarray:
+        """(6, plant nv) Drake's spatial velocity Jacobian of frame's origin in world."""
+        return self.plant.CalcJacobianSpatialVelocity(
+            self.context, JacobianWrtVariable.kV, frame, self._zero,
+            self.world_frame, self.world_frame)
+
     def _columns(self, J: np.ndarray) -> np.ndarray:
         return J if self._all_columns else J.take(self.v_columns, axis=1)
 
@@ -205,9 +209,7 @@ class RobotKinematics:
         key = ("J", frame)
         J = self._cache.get(key)
         if J is None:
-            J = self._columns(self.plant.CalcJacobianSpatialVelocity(
-                self.context, JacobianWrtVariable.kV, frame, self._zero,
-                self.world_frame, self.world_frame))
+            J = self._columns(self._plant_jacobian(frame))
             self._cache[key] = J
         return J
 
@@ -217,9 +219,7 @@ class RobotKinematics:
         if J is not None or (frame is self.base_frame and self.base_from_q):
             out[...] = self.frame_jacobian(frame)
             return
-        J = self.plant.CalcJacobianSpatialVelocity(
-            self.context, JacobianWrtVariable.kV, frame, self._zero,
-            self.world_frame, self.world_frame)
+        J = self._plant_jacobian(frame)
         if self._all_columns:
             out[...] = J
         else:
@@ -232,10 +232,9 @@ class RobotKinematics:
         if X is None:
             if frame is self.base_frame and self.base_from_q:
                 X = (quat_to_rotation(self.q[self.quat_slice]), self.q[self.pos_slice].copy())
-                self._cache[key] = X
-                return X
-            X_WF = frame.CalcPoseInWorld(self.context).GetAsMatrix34()
-            X = (X_WF[:, :3], X_WF[:, 3])
+            else:
+                X_WF = frame.CalcPoseInWorld(self.context).GetAsMatrix34()
+                X = (X_WF[:, :3], X_WF[:, 3])
             self._cache[key] = X
         return X
 
@@ -558,6 +557,8 @@ class PostureTask(Task):
 
     @feedforward.setter
     def feedforward(self, value: np.ndarray) -> None:
+        """Assigned (32,) or (dim,) rates: a new reference with these (Task's
+        constructor assigns zeros)."""
         self.reference = JointReference(self.reference.q, self._full(value))
 
     def hold_current(self, kin: RobotKinematics) -> None:
