@@ -8,8 +8,8 @@ The revision's icub_teleop/, models/ and diagrams/ are exported as the
 package `icub_teleop_rev` (ab_controller.export_revision); each version
 builds its own teleop diagram of the scenario (no Meshcat, no plots) in its
 own Simulator, and the two advance in turns of `chunk` simulated seconds
-(the order reversed every turn) to the scenario's end, so that both see the
-same machine. Prints each one's real-time factor, the wall-time ratio, and
+(the order reversed every turn) up to `duration` (the squat's 7 s by
+default), so that both see the same machine. Prints each one's real-time factor, the wall-time ratio, and
 whether either fell. Runs one after the other on this machine fall in
 phases whose speed differs by up to 2x; this is how closed-loop changes are
 judged.
