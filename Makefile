@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test bench diagram clean-venv
+.PHONY: demo test lint bench diagram clean-venv
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -16,11 +16,14 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/icub-teleop run squat
 
+# the layers and the absence of import cycles (contracts in pyproject.toml)
+lint: $(STAMP)
+	$(VENV)/bin/lint-imports
+
 # two workers: CI has 2 cores, and the suite is CPU-bound (the timing-
 # sensitive live tests adapt to the speed they measure); then the browser
-# test alone: headless Chromium hung in 2 of 3 screenshots with both cores
-# busy (33 s in the third), ~20 s on a quiet machine
-test: $(STAMP)
+# test alone (headless Chromium hangs when both cores are busy)
+test: lint
 	$(VENV)/bin/pytest -q -n 2 --dist worksteal -m "not browser"
 	$(VENV)/bin/pytest -q -m browser
 

@@ -41,7 +41,7 @@ def build(package: str, scenario: str):
 
 def fell(package: str, built, sim) -> bool:
     slices = importlib.import_module(f"{package}.balance_monitor").SLICES
-    mon = built.extras["systems"].monitor
+    mon = built.monitor
     b = mon.GetOutputPort("balance").Eval(mon.GetMyContextFromRoot(sim.get_context()))
     return bool(b[slices["fell"]][0] > 0.5)
 
@@ -75,8 +75,7 @@ def main(argv=None) -> int:
         for k, (pkg, sim, built) in runs.items():
             print(f"  {k:>14}: real-time factor {args.duration / wall[k]:.3f}"
                   f"{'  FELL' if fell(pkg, built, sim) else ''}")
-            for close in built.on_close:
-                close()
+            built.close()
         a, b = labels
         print(f"  working tree / {args.rev} wall time: {wall[b] / wall[a]:.3f}")
     return 0

@@ -21,6 +21,7 @@ import importlib
 import io
 import pstats
 import time
+
 from .common import Timer, log, quiet, ratio, stats
 
 PERIODS_S = (0.001, 0.002, 0.004, 0.010)
@@ -30,19 +31,19 @@ TARGET_RTF = 1.0
 
 # the per-tick update of each teleop system (class, method), timed in place
 SYSTEM_UPDATES = (
-    ("icub_teleop.diff_ik_controller", "DifferentialIkController", "_tick"),
-    ("icub_teleop.balance_monitor", "BalanceMonitor", "_update"),
-    ("icub_teleop.retargeting_mapper", "RetargetingMapper", "_update"),
-    ("icub_teleop.support_phase", "SupportPhaseManager", "_update"),
-    ("icub_teleop.zmp_corrector", "ZmpCorrector", "_tick"),
-    ("icub_teleop.mvn_source", "MvnSource", "_latch"),
+    ("icub_teleop.control.controller", "DifferentialIkController", "_tick"),
+    ("icub_teleop.balance.monitor", "BalanceMonitor", "_update"),
+    ("icub_teleop.retargeting.mapper", "RetargetingMapper", "_update"),
+    ("icub_teleop.balance.support_phase", "SupportPhaseManager", "_update"),
+    ("icub_teleop.balance.corrector", "ZmpCorrector", "_tick"),
+    ("icub_teleop.motion.source", "MvnSource", "_latch"),
 )
 
 
 def _scenario(name: str, period_s: float | None = None, contact: str | None = None,
               solver: str | None = None, time_step: float | None = None):
-    from icub_teleop.kinematic import with_periods
-    from icub_teleop.scenario import load_scenario
+    from icub_teleop.app.kinematic import with_periods
+    from icub_teleop.app.scenario import load_scenario
 
     sc = load_scenario(name)
     sc.log.replay_html = False
@@ -62,9 +63,9 @@ def _build(sc):
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
     if sc.mode == "stand":
-        from icub_teleop.run import MakeStandDiagram as make
+        from icub_teleop.app.diagrams import MakeStandDiagram as make
     else:
-        from icub_teleop.teleop_diagram import MakeTeleopDiagram as make
+        from icub_teleop.app.diagrams import MakeTeleopDiagram as make
     built = make(sc)
     sim = Simulator(built.diagram)
     ApplySimulatorConfig(sc.simulator_config, sim)
@@ -79,16 +80,15 @@ def rtf_run(sc, sim_s: float) -> dict:
         sim.AdvanceTo(sim_s)
     fell = None
     try:
-        from icub_teleop.balance_monitor import SLICES
+        from icub_teleop.balance.monitor import SLICES
 
-        mon = built.extras["systems"].monitor if "systems" in built.extras else None
+        mon = built.monitor if built.teleop is not None else None
         if mon is not None:
             b = mon.GetOutputPort("balance").Eval(mon.GetMyContextFromRoot(sim.get_context()))
             fell = bool(b[SLICES["fell"]][0] > 0.5)
     except Exception:
         pass
-    for close in built.on_close:
-        close()
+    built.close()
     return {"rtf": sim_s / t.wall_s, "rtf_cpu": sim_s / t.cpu_s, "wall_s": t.wall_s,
             "cpu_s": t.cpu_s, "fell": fell}
 
@@ -123,8 +123,7 @@ def system_cpu(sim_s: float) -> dict:
         t0 = time.thread_time()
         sim.AdvanceTo(sim_s)
         total = time.thread_time() - t0
-        for close in built.on_close:
-            close()
+        built.close()
     finally:
         for cls, method, f in originals:
             setattr(cls, method, f)
@@ -144,8 +143,7 @@ def profile_squat(sim_s: float, top: int = 25) -> dict:
         pr.enable()
         sim.AdvanceTo(sim_s)
         pr.disable()
-    for close in built.on_close:
-        close()
+    built.close()
     st = pstats.Stats(pr)
     total = sum(v[2] for v in st.stats.values())  # tottime
     rows = []

@@ -10,7 +10,7 @@ base held), integrating its own configuration (open loop, as in the
 closed-loop diagram). Per tick: the whole LeafSystem update (its own timer,
 reported in `status`) and, from the cascade run in the same loop outside
 the system, the stages: task Jacobians/errors, each level's solve. Every
-solver of icub_teleop.hqp on the same reference motion.
+solver of icub_teleop.control.hqp on the same reference motion.
 
 pink (Pinocchio-based IK, optional `bench` extra: pin-pink, qpsolvers[osqp]):
 the same tasks on the same URDF (mesh_cache.prepared_urdf) as ONE weighted
@@ -26,8 +26,8 @@ qpsolvers backend. Its tick: the posture target set from the new reference
 """
 
 import argparse
-import logging
 import json
+import logging
 import time
 from dataclasses import replace
 from typing import Optional, Sequence
@@ -36,9 +36,10 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
-from icub_teleop.diff_ik_controller import MakeKinematicPlant, load_controller_config
-from icub_teleop.hqp import SOLVERS
-from icub_teleop.robot import joint_groups
+from icub_teleop.control.controller import load_controller_config
+from icub_teleop.control.hqp import SOLVERS
+from icub_teleop.robot.icub import joint_groups
+from icub_teleop.robot.station import MakeKinematicPlant
 
 UPPER_GROUPS = ("torso", "head", "left_arm", "right_arm")
 # the reference motions: within the joint ranges (teleoperation as usual), and
@@ -220,11 +221,11 @@ class PinkIk:
     forward kinematics + Jacobians, solve_ik) [ms]."""
 
     def __init__(self, backend: str, overshoot: float = 0.0) -> None:
-        import pinocchio as pin
         import pink
+        import pinocchio as pin
         from pink.tasks import ComTask, FrameTask, PostureTask
 
-        from icub_teleop.mesh_cache import prepared_urdf
+        from icub_teleop.robot.mesh_cache import prepared_urdf
 
         self.pin, self.pink, self.backend = pin, pink, backend
         plant, icub = MakeKinematicPlant()

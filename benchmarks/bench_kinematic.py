@@ -1,7 +1,7 @@
 """3. Kinematic retargeting throughput: recording frames per wall second,
 no physics (the controller integrates its own model).
 
-Ours: icub_teleop.kinematic.retarget_kinematic (what `icub-teleop run ...
+Ours: icub_teleop.app.kinematic.retarget_kinematic (what `icub-teleop run ...
 --kinematic` runs): one tick per frame at the recording's own rate (240 Hz),
 the loop alone (setup timed apart), no lead-in or tail, so ticks = frames.
 Baseline in the same process: the Drake-Simulator kinematic diagram
@@ -33,7 +33,7 @@ def _recordings() -> dict[str, str]:
 def _scenario(source: str):
     """The replay scenario on `source`, double support only (support phases
     off: the fast path runs the double-support stack; the diagram alike)."""
-    from icub_teleop.scenario import load_scenario
+    from icub_teleop.app.scenario import load_scenario
 
     sc = load_scenario("replay")
     sc.motion.source = source
@@ -44,7 +44,7 @@ def _scenario(source: str):
 
 
 def fast_path(source: str, repeats: int) -> dict:
-    from icub_teleop.kinematic import KinematicSetup, retarget_kinematic, with_periods
+    from icub_teleop.app.kinematic import KinematicSetup, retarget_kinematic, with_periods
     from icub_teleop.motion.load import load_motion
 
     sc = _scenario(source)
@@ -71,10 +71,10 @@ def fast_path(source: str, repeats: int) -> dict:
 
 
 def diagram(source: str, repeats: int) -> dict:
+    from icub_teleop.app.diagrams import MakeTeleopDiagram
     from pydrake.systems.analysis import Simulator
 
     from icub_teleop.motion.load import load_motion
-    from icub_teleop.teleop_diagram import MakeTeleopDiagram
 
     sc = _scenario(source)
     sc.motion.hold_start_s = 0.0
@@ -88,8 +88,7 @@ def diagram(source: str, repeats: int) -> dict:
         sim.Initialize()
         with Timer() as t:
             sim.AdvanceTo(end)
-        for close in built.on_close:
-            close()
+        built.close()
         frames = motion.num_samples
         fps.append(frames / t.wall_s)
         cpu_fps.append(frames / t.cpu_s)

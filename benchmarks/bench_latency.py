@@ -40,7 +40,7 @@ def _free_udp_port() -> int:
 
 def _stream_command(port: int) -> list[str]:
     exe = shutil.which("icub-teleop", path=os.path.dirname(sys.executable))
-    base = [exe] if exe else [sys.executable, "-m", "icub_teleop.cli"]
+    base = [exe] if exe else [sys.executable, "-m", "icub_teleop.app.cli"]
     return base + ["stream", "synthetic:squat", "--loop", "--port", str(port)]
 
 
@@ -61,12 +61,12 @@ def live_run(run_s: float, warmup_s: float, latch_lead_s: float | None = None,
     config has it (None: the scenario's); kinematic: no plant (the
     controller integrates its own model), so that the simulation keeps up
     with real time on a loaded machine."""
+    from icub_teleop.app.diagrams import MakeTeleopDiagram
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
-    from icub_teleop.diff_ik_controller import DifferentialIkController
-    from icub_teleop.retargeting_mapper import RetargetingMapper
-    from icub_teleop.scenario import load_scenario
-    from icub_teleop.teleop_diagram import MakeTeleopDiagram
+    from icub_teleop.app.scenario import load_scenario
+    from icub_teleop.control.controller import DifferentialIkController
+    from icub_teleop.retargeting.mapper import RetargetingMapper
 
     port = _free_udp_port()
     sc = load_scenario("live")
@@ -99,7 +99,7 @@ def live_run(run_s: float, warmup_s: float, latch_lead_s: float | None = None,
     sender = None
     try:
         built = MakeTeleopDiagram(sc)
-        receiver = built.extras["systems"].source.receiver
+        receiver = built.teleop.source.receiver
         arrivals: dict[int, tuple[float, float]] = {}
         offset = time.time() - time.monotonic()  # monotonic -> time.time
 
@@ -123,8 +123,7 @@ def live_run(run_s: float, warmup_s: float, latch_lead_s: float | None = None,
         sim.AdvanceTo(run_s)
         wall = time.perf_counter() - w0
         stats_rx = receiver.stats
-        for close in built.on_close:
-            close()
+        built.close()
     finally:
         RetargetingMapper._update = orig_map
         DifferentialIkController._tick = orig_tick
@@ -168,7 +167,7 @@ CONFIGS = (  # (label, kinematic, latch lead [s] or None for the default)
 
 
 def run(quick: bool = False) -> dict:
-    from icub_teleop.scenario import load_scenario
+    from icub_teleop.app.scenario import load_scenario
 
     run_s = 4.0 if quick else 12.0
     repeats = 1 if quick else 2

@@ -13,10 +13,10 @@ import numpy as np
 
 
 def _load_once():
-    from pydrake.multibody.plant import MultibodyPlant
     from pydrake.geometry import SceneGraph
+    from pydrake.multibody.plant import MultibodyPlant
 
-    from icub_teleop.robot import AddIcub, load_robot_config
+    from icub_teleop.robot.icub import AddIcub, load_robot_config
 
     plant = MultibodyPlant(0.001)
     sg = SceneGraph()

@@ -60,7 +60,7 @@ print(json.dumps({"load_s": dt, "peak_rss_added_mb": (after - before) / 1024.0,
 
 
 def tick_scaling(ticks: int) -> dict:
-    from icub_teleop.diff_ik_controller import load_controller_config
+    from icub_teleop.control.controller import load_controller_config
 
     from . import bench_controller
 

@@ -30,7 +30,7 @@ TARGET_P99_MS = 5.0
 
 
 def _stacks() -> dict[str, str]:
-    from icub_teleop.diff_ik_controller import PAPER_STACK, load_controller_config
+    from icub_teleop.control.controller import PAPER_STACK, load_controller_config
 
     return {"shipped": load_controller_config().stack, "paper": PAPER_STACK}
 
@@ -38,9 +38,9 @@ def _stacks() -> dict[str, str]:
 def chain_ticks(stack: str, repeats: int, end_s: float) -> dict:
     """Per-tick stage times [ms] of the fast path at the controller's own
     period (4 ms), pooled over `repeats` runs of the squat."""
-    from icub_teleop.kinematic import KinematicSetup, retarget_kinematic, with_periods
+    from icub_teleop.app.kinematic import KinematicSetup, retarget_kinematic, with_periods
+    from icub_teleop.app.scenario import load_scenario
     from icub_teleop.motion.synthetic import make_motion
-    from icub_teleop.scenario import load_scenario
 
     sc = load_scenario("squat")
     sc.controller = replace(sc.controller, stack=stack)
@@ -67,7 +67,7 @@ def chain_ticks(stack: str, repeats: int, end_s: float) -> dict:
 
 
 def run(quick: bool = False) -> dict:
-    from icub_teleop.diff_ik_controller import load_controller_config
+    from icub_teleop.control.controller import load_controller_config
 
     from . import bench_controller
 

@@ -20,8 +20,14 @@ import time
 
 import numpy as np
 
-from icub_teleop.polygon import convex_hull, rect_corners
-from icub_teleop.zmp import SOLVERS, ZmpCorrection, ZmpCorrectorConfig, ZmpQp, solve_qp2_exact
+from icub_teleop.balance.zmp import (
+    SOLVERS,
+    ZmpCorrection,
+    ZmpCorrectorConfig,
+    ZmpQp,
+    solve_qp2_exact,
+)
+from icub_teleop.geometry.polygon import convex_hull, rect_corners
 
 T = 0.004
 H_COM = 0.48
@@ -78,7 +84,7 @@ def _stats(x_s: np.ndarray) -> str:
 
 
 def main() -> None:
-    logging.getLogger("icub_teleop.zmp").setLevel(logging.ERROR)  # held ticks are counted
+    logging.getLogger("icub_teleop.balance.zmp").setLevel(logging.ERROR)  # held ticks are counted
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=2, help="passes over the recorded ticks")
     args = ap.parse_args()

@@ -1,4 +1,4 @@
-# DifferentialIkController configuration (typed: icub_teleop.diff_ik_controller.DifferentialIkConfig).
+# DifferentialIkController configuration (typed: icub_teleop.control.controller.DifferentialIkConfig).
 #
 # The stack of the paper (Penco et al., Humanoids 2018, §IV), in its own syntax:
 # `+` soft (weighted) priority inside a level, `/` hard (strict) priority

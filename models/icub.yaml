@@ -1,4 +1,4 @@
-# iCub joint configuration read by icub_teleop.robot (typed: RobotConfig).
+# iCub joint configuration read by icub_teleop.robot.icub (typed: RobotConfig).
 #
 # Per joint, limb joints written once without their l_/r_ prefix:
 #   limits_deg: the real robot software's position limits of the Nancy iCub

@@ -1,7 +1,7 @@
-# Human (Xsens MVN) -> iCub joint map, read by icub_teleop.retargeting.load_joint_map
+# Human (Xsens MVN) -> iCub joint map, read by icub_teleop.retargeting.retargeter.load_joint_map
 # (typed: JointMapConfig). Eq. (2)-(3) of the paper, per iCub joint j:
 #   q_R[j] = q_start_R[j] + sum over sources of sign * wrap(q_H - q_start_H)[joint.axis]
-# MVN joint angles (x, y, z) as in icub_teleop/motion/rotations.py: x ~ abduction /
+# MVN joint angles (x, y, z) as in icub_teleop/motion/joint_angles.py: x ~ abduction /
 # lateral bending, y ~ internal / axial rotation, z ~ flexion (ISB signs, so
 # equal values on both sides are mirror images). URDF: icub-models iCubNancy01,
 # urdf_sign = +1 everywhere (models/icub.yaml).

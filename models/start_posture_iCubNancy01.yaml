@@ -1,4 +1,4 @@
-# Made by `python -m icub_teleop.start_posture` (InverseKinematics); do not edit by hand.
+# Made by `python -m icub_teleop.robot.start_posture` (InverseKinematics); do not edit by hand.
 robot: iCubNancy01
 p_WB: [-0.007832029, -4.371e-06, 0.616367095]
 rpy_WB_deg: [-4.56e-07, 0.02891176, -179.999983402]
@@ -36,4 +36,4 @@ joints_deg:
   torso_roll: 0.0
   torso_yaw: 0.0
 foot_separation_m: 0.1362
-made_by: python -m icub_teleop.start_posture
+made_by: python -m icub_teleop.robot.start_posture

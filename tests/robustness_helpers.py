@@ -29,7 +29,7 @@ def cli(*args: str) -> list[str]:
     exe = REPO / ".venv" / "bin" / "icub-teleop"
     if exe.exists():
         return [str(exe), *args]
-    return [sys.executable, "-m", "icub_teleop.cli", *args]
+    return [sys.executable, "-m", "icub_teleop.app.cli", *args]
 
 
 def env() -> dict:
@@ -84,9 +84,10 @@ def live_run(tmp_path: Path, senders: Sequence[Sequence[str]], *, duration_s: fl
     started as a CLI process once the diagram is built; the clock starts
     when the first sample has arrived. The senders must end before the run
     does (finite recordings shorter than duration_s)."""
-    from icub_teleop.run import run_scenario
-    from icub_teleop.scenario import load_scenario
-    from icub_teleop.teleop_diagram import MakeTeleopDiagram
+    from icub_teleop.app.diagrams import MakeTeleopDiagram
+
+    from icub_teleop.app.run import run_scenario
+    from icub_teleop.app.scenario import load_scenario
 
     port = free_udp_port()
     sc = load_scenario("live")
@@ -102,7 +103,7 @@ def live_run(tmp_path: Path, senders: Sequence[Sequence[str]], *, duration_s: fl
 
     def build(scenario, meshcat):
         built = MakeTeleopDiagram(scenario, meshcat)
-        rx = built.extras["systems"].source.receiver
+        rx = built.teleop.source.receiver
         receiver["rx"] = rx
         for args in senders:
             procs.append(subprocess.Popen(cli("stream", *args, "--port", str(port)), cwd=REPO,
@@ -201,7 +202,7 @@ def check_live_run(r: "LiveRun", motion: HumanMotion, spec: str) -> dict:
 
 def mapper_counts(signals: dict) -> dict:
     """frames mapped, rejected (total) and by reason at the end of a run."""
-    from icub_teleop.retargeting import REJECTION_REASONS
+    from icub_teleop.retargeting.retargeter import REJECTION_REASONS
 
     st = signals["mapper_status"][:, -1]
     rej = signals["mapper_rejections"][:, -1]

@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from icub_teleop.errors import MotionDataError
+from icub_teleop.geometry.rotations import quat_to_matrix
 from icub_teleop.motion.bvh import (
     BvhSegmentMap,
     BvhSkeletonMap,
@@ -24,10 +26,8 @@ from icub_teleop.motion.model import (
     SEGMENT_INDEX,
     SEGMENT_NAMES,
     HumanMotion,
-    MotionDataError,
 )
 from icub_teleop.motion.mvnx import read_mvnx
-from icub_teleop.motion.rotations import quat_to_matrix
 from icub_teleop.motion.synthetic import Skeleton, make_motion
 
 FEET = [SEGMENT_INDEX[s] for s in ("RightFoot", "RightToe", "LeftFoot", "LeftToe")]

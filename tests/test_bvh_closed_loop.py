@@ -3,10 +3,10 @@ simulated robot."""
 
 import numpy as np
 import pytest
+from icub_teleop.motion.edit import crop_motion
 
-from icub_teleop.run import run_scenario
-from icub_teleop.scenario import load_scenario
-from icub_teleop.teleop_diagram import crop_motion
+from icub_teleop.app.run import run_scenario
+from icub_teleop.app.scenario import load_scenario
 from icub_teleop.motion.synthetic import make_motion
 
 

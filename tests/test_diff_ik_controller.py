@@ -10,17 +10,18 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from pydrake.systems.analysis import Simulator
 
-from icub_teleop.diff_ik_controller import (
-    PAPER_STACK, BALANCE_FIRST_STACK,
-    ControllerConfigError,
+from icub_teleop.control.controller import (
+    BALANCE_FIRST_STACK,
+    PAPER_STACK,
     DifferentialIkConfig,
     DifferentialIkController,
-    MakeKinematicPlant,
     load_controller_config,
 )
+from icub_teleop.errors import ControllerConfigError
+from icub_teleop.geometry.rotations import quat_to_matrix, rotation_log
 from icub_teleop.paths import models_dir
-from icub_teleop.robot import joint_groups
-from icub_teleop.tasks import quat_to_rotation, rotation_log
+from icub_teleop.robot.icub import joint_groups
+from icub_teleop.robot.station import MakeKinematicPlant
 
 UPPER = ("torso", "head", "left_arm", "right_arm")
 
@@ -362,5 +363,5 @@ def test_anchors_round_trip_the_sole_poses(controller, model):
     for i, t in enumerate(controller._frames):
         quat, p = a[7 * i:7 * i + 4], a[7 * i + 4:7 * i + 7]
         R, p_true = kin.frame_pose(t.frame)
-        np.testing.assert_allclose(quat_to_rotation(quat), R, atol=1e-12)
+        np.testing.assert_allclose(quat_to_matrix(quat, normalize=True), R, atol=1e-12)
         np.testing.assert_allclose(p, p_true, atol=1e-15)

@@ -21,9 +21,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
-from icub_teleop.diff_ik_controller import DifferentialIkController, load_controller_config
-from icub_teleop.robot import joint_groups
-from icub_teleop.station import AddIcubStation
+from icub_teleop.control.controller import DifferentialIkController, load_controller_config
+from icub_teleop.robot.icub import joint_groups
+from icub_teleop.robot.station import AddIcubStation
 
 pytestmark = pytest.mark.slow
 

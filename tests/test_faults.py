@@ -5,10 +5,10 @@ from __future__ import annotations
 import struct
 
 import pytest
+from mvn_stream_helpers import random_motion
 
 from icub_teleop.motion import protocol as P
 from icub_teleop.motion.faults import FaultSpec, StreamFaultInjector
-from mvn_stream_helpers import random_motion
 
 MOTION = random_motion(n=50, rate_hz=50.0, seed=2)
 

@@ -7,17 +7,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
-from icub_teleop.diff_ik_controller import MakeKinematicPlant
-from icub_teleop.hqp import (
+from icub_teleop.control.hqp import (
     SOLVERS,
     HierarchicalQp,
-    StackSyntaxError,
     StackTerm,
     format_stack,
     parse_stack,
     solve_box_eq_qp,
 )
-from icub_teleop.tasks import (
+from icub_teleop.control.tasks import (
     BaseTask,
     ComTask,
     FramePoseTask,
@@ -26,6 +24,8 @@ from icub_teleop.tasks import (
     PostureTask,
     RobotKinematics,
 )
+from icub_teleop.errors import StackSyntaxError
+from icub_teleop.robot.station import MakeKinematicPlant
 
 PAPER = "(lFoot + rFoot + head) / (com + base + torso + lArm + rArm)"
 NAMES = ["lFoot", "rFoot", "head", "com", "base", "torso", "lArm", "rArm"]

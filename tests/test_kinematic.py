@@ -1,4 +1,4 @@
-"""The kinematic fast path (icub_teleop.kinematic) against the kinematic
+"""The kinematic fast path (icub_teleop.app.kinematic) against the kinematic
 teleop diagram it replaces: the same signals, tick for tick, on a short
 synthetic squat; and `icub-teleop run ... --kinematic` going through it."""
 
@@ -6,18 +6,19 @@ import json
 
 import numpy as np
 import pytest
+from icub_teleop.app.diagrams import MakeTeleopDiagram
+from icub_teleop.app.scenario import load_scenario_motion
 from pydrake.systems.analysis import Simulator
 
-from icub_teleop.kinematic import (
+from icub_teleop.app.kinematic import (
     KinematicSetup,
     balance_signals,
     retarget_kinematic,
     to_signals,
     with_periods,
 )
-from icub_teleop.run import collect_signals, run_scenario
-from icub_teleop.scenario import load_scenario
-from icub_teleop.teleop_diagram import MakeTeleopDiagram, load_scenario_motion
+from icub_teleop.app.run import collect_signals, run_scenario
+from icub_teleop.app.scenario import load_scenario
 
 RATE_HZ = 256.0  # 1/256 s is exact in binary: every tick reads the next frame
 T = 1.0 / RATE_HZ
@@ -46,8 +47,7 @@ def both():
     sim.Initialize()
     sim.AdvanceTo(float(res["t"][-1]))
     theirs = collect_signals(built, sim.get_context())
-    for close in built.on_close:
-        close()
+    built.close()
     return ours, theirs, setup.controller.num_levels, res
 
 

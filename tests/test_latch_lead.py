@@ -4,13 +4,12 @@ on the multiples maps the sample in the same tick; replay is unaffected."""
 
 import numpy as np
 import pytest
+from mvn_stream_helpers import random_motion
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from icub_teleop.motion.source import STATUS_SAMPLE_INDEX, MvnSource, MvnSourceConfig
 from icub_teleop.motion.udp import MvnReceiver, MvnSender
-from icub_teleop.mvn_source import STATUS_SAMPLE_INDEX, MvnSource, MvnSourceConfig
-
-from mvn_stream_helpers import random_motion
 
 WAIT_S = 20.0
 PERIOD = 0.004

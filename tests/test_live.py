@@ -11,10 +11,10 @@ import time
 
 import pytest
 
-from icub_teleop.run import LIVE_BEHIND_RTF, live_behind_real_time, run_scenario
-from icub_teleop.scenario import load_scenario
+from icub_teleop.app.run import LIVE_BEHIND_RTF, live_behind_real_time, run_scenario
+from icub_teleop.app.scenario import load_scenario
 
-CLI = [sys.executable, "-m", "icub_teleop.cli"]
+CLI = [sys.executable, "-m", "icub_teleop.app.cli"]
 
 
 def _free_udp_port() -> int:
@@ -95,7 +95,7 @@ def test_live_source_keeps_the_scenario_settings():
     timeout, character) reach the source at the input's address; the
     diagram once rebuilt the config from a few fields and silently dropped
     the others (receiver_drain always took its default)."""
-    from icub_teleop.teleop_diagram import MakeTeleopDiagram
+    from icub_teleop.app.diagrams import MakeTeleopDiagram
 
     sc = load_scenario("live")
     sc.motion.source = f"udp://127.0.0.1:{_free_udp_port()}"
@@ -113,5 +113,4 @@ def test_live_source_keeps_the_scenario_settings():
         assert cfg.port == int(sc.motion.source.rsplit(":", 1)[1])
         assert source.receiver.drain == "thread"
     finally:
-        for close in built.on_close:
-            close()
+        built.close()

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
 import warnings
 
 import numpy as np
 import pytest
 
+from icub_teleop.errors import MotionDataError
 from icub_teleop.motion.load import load_motion
-from icub_teleop.motion.model import HumanMotion, MotionDataError
+from icub_teleop.motion.model import HumanMotion
 
 
 def test_mvnx_and_yarp_dump_dispatch(shared_data):
@@ -23,20 +23,10 @@ def test_mvnx_and_yarp_dump_dispatch(shared_data):
 
 def test_bvh_dispatch(shared_data):
     path = str(shared_data / "bvh" / "andresfr_test_mocap.bvh")
-    if importlib.util.find_spec("icub_teleop.motion.bvh") is None:
-        with pytest.raises(MotionDataError, match="BVH support is not available"):
-            load_motion(path)
-    else:
-        assert isinstance(load_motion(path), HumanMotion)
+    assert isinstance(load_motion(path), HumanMotion)
 
 
 def test_synthetic_dispatch():
-    spec = importlib.util.find_spec("icub_teleop.motion.synthetic")
-    if spec is None:
-        pytest.skip("icub_teleop.motion.synthetic not written yet")
-    import icub_teleop.motion.synthetic as synthetic
-    if not hasattr(synthetic, "make_motion"):
-        pytest.skip("synthetic.make_motion not written yet")
     m = load_motion("synthetic:squat", height=1.6, rate_hz=100.0)
     assert isinstance(m, HumanMotion) and m.rate_hz == 100.0
     assert np.allclose(np.diff(m.t), 0.01)

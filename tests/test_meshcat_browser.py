@@ -9,8 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from icub_teleop.run import _offline_meshcat, atomic_write_bytes, run_scenario
-from icub_teleop.scenario import load_scenario
+from icub_teleop.app.meshcat_viz import offline_meshcat
+from icub_teleop.app.run import run_scenario
+from icub_teleop.app.run_folder import atomic_write_bytes
+from icub_teleop.app.scenario import load_scenario
 
 
 def _chromium():
@@ -58,7 +60,7 @@ def test_replay_html_shows_the_robot(tmp_path):
     html = tmp_path / "run" / "replay.html"
     assert html.stat().st_size > 100_000  # the meshes are embedded
     # an empty scene, the same way, for comparison
-    empty = _offline_meshcat()
+    empty = offline_meshcat()
     atomic_write_bytes(tmp_path / "empty.html", empty.StaticHtml().encode())
 
     shot = _screenshot(browser, html, tmp_path / "replay.png")

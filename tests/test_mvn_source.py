@@ -8,14 +8,19 @@ import threading
 
 import numpy as np
 import pytest
+from mvn_stream_helpers import assert_frame_equal, random_motion
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from icub_teleop.motion.source import (
+    STATUS_FRESH,
+    STATUS_SAMPLE_AGE,
+    STATUS_SAMPLE_INDEX,
+    MvnSource,
+    MvnSourceConfig,
+)
 from icub_teleop.motion.udp import MvnReceiver, MvnSender
-from icub_teleop.mvn_source import (STATUS_FRESH, STATUS_SAMPLE_AGE, STATUS_SAMPLE_INDEX,
-                                    MvnSource, MvnSourceConfig)
-from mvn_stream_helpers import assert_frame_equal, random_motion
 
 WAIT_S = 20.0
 

@@ -7,6 +7,8 @@ import re
 import numpy as np
 import pytest
 
+from icub_teleop.errors import MotionDataError
+from icub_teleop.motion.joint_angles import joint_angles_from_orientations
 from icub_teleop.motion.model import (
     JOINT_INDEX,
     JOINT_NAMES,
@@ -16,11 +18,9 @@ from icub_teleop.motion.model import (
     SEGMENT_NAMES,
     CalibrationFrame,
     HumanMotion,
-    MotionDataError,
     normalize_quaternions,
 )
 from icub_teleop.motion.mvnx import FOOT_SEGMENTS, read_mvnx, write_mvnx
-from icub_teleop.motion.rotations import joint_angles_from_orientations
 
 # name: (mvnx version, rate [Hz], normal frames, has footContacts, calibration kind)
 REAL = {

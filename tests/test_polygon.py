@@ -4,12 +4,14 @@ import dataclasses
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull
+from zmp_test_helpers import FOOT, POLYGONS, double_support, single_support
 
-from icub_teleop.polygon import (
-    DegeneratePolygonError,
+from icub_teleop.errors import DegeneratePolygonError
+from icub_teleop.geometry.polygon import (
     HeldHull,
     SupportPolygon,
     area,
@@ -22,8 +24,6 @@ from icub_teleop.polygon import (
     shrink,
     signed_distance,
 )
-
-from zmp_test_helpers import FOOT, POLYGONS, double_support, single_support
 
 coords = st.floats(-0.3, 0.3, allow_nan=False)
 point_clouds = st.lists(st.tuples(coords, coords), min_size=3, max_size=30)
@@ -236,8 +236,9 @@ def test_project_is_the_closest_point(points, p):
 
 
 def test_shrink_by_a_box_moves_each_edge_by_its_support_value():
-    from icub_teleop.polygon import rect_polygon, shrink, signed_distance
     import numpy as np
+
+    from icub_teleop.geometry.polygon import rect_polygon, shrink, signed_distance
 
     rect = rect_polygon(np.zeros(2), (0.15, 0.19))
     s = shrink(rect, (0.04, 0.055))

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from mvn_stream_helpers import assert_frame_equal, random_motion
 
+from icub_teleop.errors import DatagramError
 from icub_teleop.motion import protocol as P
 from icub_teleop.motion.model import JOINT_NAMES, JOINT_SEGMENTS, SEGMENT_INDEX
-from mvn_stream_helpers import assert_frame_equal, random_motion
 
 MOTION = random_motion(n=12, rate_hz=60.0, seed=1)
 RECEIVER = None  # an MvnReceiver, bound but not started (setup_module)
@@ -188,7 +189,7 @@ def _with(dg: bytes, offset: int, fmt: str, value) -> bytes:
 
 
 def _rejection(data: bytes) -> str:
-    with pytest.raises(P.DatagramError) as e:
+    with pytest.raises(DatagramError) as e:
         P.decode_datagram(data)
     return e.value.reason
 

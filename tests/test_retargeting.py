@@ -18,25 +18,47 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from icub_teleop import polygon
+from icub_teleop.errors import JointMapError
+from icub_teleop.geometry import polygon
+from icub_teleop.geometry.rotations import matrix_to_quat, rot_y, rot_z
 from icub_teleop.motion.model import (
-    JOINT_INDEX, NUM_JOINTS, SEGMENT_INDEX, CalibrationFrame, HumanFrame, HumanMotion,
+    JOINT_INDEX,
+    NUM_JOINTS,
+    SEGMENT_INDEX,
+    CalibrationFrame,
+    HumanFrame,
+    HumanMotion,
 )
-from icub_teleop.motion.rotations import matrix_to_quat, rot_y, rot_z
+from icub_teleop.motion.source import MvnSource, MvnSourceConfig
 from icub_teleop.motion.synthetic import Skeleton, make_motion
-from icub_teleop.mvn_source import MvnSource, MvnSourceConfig
-from icub_teleop.retargeting import (
+from icub_teleop.retargeting.mapper import RetargetingMapper
+from icub_teleop.retargeting.retargeter import (
+    DOUBLE_SUPPORT,
+    LEFT_SUPPORT,
+    RIGHT_SUPPORT,
     ComConfig,
-    DOUBLE_SUPPORT, LEFT_SUPPORT, RIGHT_SUPPORT, ContactConfig, ContactState, HumanStart,
-    JointMapError, Retargeter, RetargetingConfig, RobotTargets, SampleChecks, com_offset,
-    com_orthogonal_displacement, foot_points, forward_normal, load_joint_map,
-    load_retargeting_config, map_orthogonal_displacement,
-    map_orthogonal_displacement_from_start, point_on_feet_line, retarget_motion,
-    update_contact, wrap_angle,
+    ContactConfig,
+    ContactState,
+    HumanStart,
+    Retargeter,
+    RetargetingConfig,
+    RobotTargets,
+    SampleChecks,
+    com_offset,
+    com_orthogonal_displacement,
+    foot_points,
+    forward_normal,
+    load_joint_map,
+    load_retargeting_config,
+    map_orthogonal_displacement,
+    map_orthogonal_displacement_from_start,
+    point_on_feet_line,
+    retarget_motion,
+    update_contact,
+    wrap_angle,
 )
-from icub_teleop.retargeting_mapper import RetargetingMapper
-from icub_teleop.robot import JOINT_NAMES, AddIcub, IcubModel, joint_groups, load_robot_config
-from icub_teleop.start_posture import load_start_posture
+from icub_teleop.robot.icub import JOINT_NAMES, AddIcub, IcubModel, joint_groups, load_robot_config
+from icub_teleop.robot.start_posture import load_start_posture
 
 SKEL = Skeleton(1.75)
 P0, Q0 = SKEL.npose()

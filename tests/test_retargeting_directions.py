@@ -3,7 +3,7 @@
 One synthetic motion per mapped iCub joint (and per MVN component feeding it)
 moves a single human joint angle; the retargeted robot must move the same way
 in the world. Both sides are checked with forward kinematics: the human with
-the synthetic Skeleton (MVN conventions of icub_teleop.motion.rotations), the
+the synthetic Skeleton (MVN conventions of icub_teleop.geometry.rotations), the
 robot with a MultibodyPlant holding the URDF iCub at its start posture.
 
 Per case:
@@ -32,17 +32,27 @@ import numpy as np
 import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
+from icub_teleop.geometry.rotations import quat_to_matrix
 from icub_teleop.motion.model import (
-    JOINT_INDEX, NUM_JOINTS, SEGMENT_INDEX, CalibrationFrame, HumanMotion,
+    JOINT_INDEX,
+    NUM_JOINTS,
+    SEGMENT_INDEX,
+    CalibrationFrame,
+    HumanMotion,
 )
-from icub_teleop.motion.rotations import quat_to_matrix
 from icub_teleop.motion.synthetic import Skeleton
-from icub_teleop.retargeting import (
-    AXES, HumanStart, JointMap, JointMapConfig, Retargeter, RetargetingConfig,
-    RobotTargets, load_joint_map,
+from icub_teleop.retargeting.retargeter import (
+    AXES,
+    HumanStart,
+    JointMap,
+    JointMapConfig,
+    Retargeter,
+    RetargetingConfig,
+    RobotTargets,
+    load_joint_map,
 )
-from icub_teleop.robot import JOINT_NAMES, AddIcub, IcubModel, load_robot_config
-from icub_teleop.start_posture import load_start_posture
+from icub_teleop.robot.icub import JOINT_NAMES, AddIcub, IcubModel, load_robot_config
+from icub_teleop.robot.start_posture import load_start_posture
 
 SKEL = Skeleton(1.75)
 NPOSE_ANGLES = np.zeros((NUM_JOINTS, 3))
@@ -214,7 +224,7 @@ class RobotFk:
         self.posture = load_start_posture(self.cfg.robot)
         self.targets = RobotTargets.from_plant(self.plant, self.icub, self.posture)
         self.ctx = self.plant.CreateDefaultContext()
-        from icub_teleop.start_posture import set_start_posture
+        from icub_teleop.robot.start_posture import set_start_posture
         set_start_posture(self.plant, self.ctx, self.icub, self.posture)
         self.q0 = self.plant.GetPositions(self.ctx).copy()
 

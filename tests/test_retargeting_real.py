@@ -11,18 +11,28 @@ import numpy as np
 import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
-from icub_teleop import polygon
+from icub_teleop.geometry import polygon
+from icub_teleop.geometry.rotations import quat_to_matrix
 from icub_teleop.motion.model import JOINT_INDEX, SEGMENT_INDEX, HumanMotion
 from icub_teleop.motion.mvnx import read_mvnx
-from icub_teleop.motion.rotations import quat_to_matrix
 from icub_teleop.motion.yarp_dump import read_yarp_dump
-from icub_teleop.retargeting import (
-    DOUBLE_SUPPORT, LEFT_SUPPORT, RIGHT_SUPPORT, HumanStart, Retargeter,
-    RetargetingConfig, RobotTargets, com_offset, foot_heights, foot_points,
-    load_joint_map, retarget_motion, wrap_angle,
+from icub_teleop.retargeting.retargeter import (
+    DOUBLE_SUPPORT,
+    LEFT_SUPPORT,
+    RIGHT_SUPPORT,
+    HumanStart,
+    Retargeter,
+    RetargetingConfig,
+    RobotTargets,
+    com_offset,
+    foot_heights,
+    foot_points,
+    load_joint_map,
+    retarget_motion,
+    wrap_angle,
 )
-from icub_teleop.robot import AddIcub, IcubModel, joint_groups, load_robot_config, JOINT_NAMES
-from icub_teleop.start_posture import load_start_posture, set_start_posture
+from icub_teleop.robot.icub import JOINT_NAMES, AddIcub, IcubModel, joint_groups, load_robot_config
+from icub_teleop.robot.start_posture import load_start_posture, set_start_posture
 
 TAKES = ("N-box", "N-knee", "N-oneFoot", "N-shift", "N-squat", "N-squat2", "N-yoga",
          "Nhandling", "Nhandlinwalk", "Ntorso", "Nupperbody", "Tbottle", "Tpipe", "Tsquat")

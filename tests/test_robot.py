@@ -5,13 +5,23 @@ import pytest
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
 
-from icub_teleop.mesh_cache import UnknownRobotError, fix_inertias, prepared_urdf, robot_names, source_urdf
-from icub_teleop.robot import (
-    JOINT_NAMES, AddIcub, IcubModel, config_key, joint_groups, load_robot_config,
+from icub_teleop.app.scenario import _default_plant_config
+from icub_teleop.errors import UnknownRobotError
+from icub_teleop.robot.icub import (
+    JOINT_NAMES,
+    AddIcub,
+    IcubModel,
+    config_key,
+    joint_groups,
+    load_robot_config,
 )
-from icub_teleop.scenario import _default_plant_config
-from icub_teleop.start_posture import compute_start_posture, load_start_posture, set_start_posture
-from icub_teleop.station import AddIcubStation
+from icub_teleop.robot.mesh_cache import fix_inertias, prepared_urdf, robot_names, source_urdf
+from icub_teleop.robot.start_posture import (
+    compute_start_posture,
+    load_start_posture,
+    set_start_posture,
+)
+from icub_teleop.robot.station import AddIcubStation
 
 
 @pytest.fixture(scope="module")
@@ -168,7 +178,7 @@ def test_lumping_composes_poses_along_a_chain_of_massless_links():
     re-attached to the body at the composed origin."""
     from pydrake.math import RigidTransform, RollPitchYaw
 
-    from icub_teleop.mesh_cache import lump_massless_links
+    from icub_teleop.robot.mesh_cache import lump_massless_links
 
     inertial = ('<inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" '
                 'ixz="0" iyz="0"/></inertial>')

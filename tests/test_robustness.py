@@ -22,22 +22,38 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from icub_teleop import polygon
-from icub_teleop.diff_ik_controller import (DifferentialIkController, MakeKinematicPlant,
-                                            load_controller_config)
+from icub_teleop.app.run_folder import atomic_write_bytes, atomic_write_json, atomic_write_npz
+from icub_teleop.control.controller import DifferentialIkController, load_controller_config
+from icub_teleop.geometry import polygon
 from icub_teleop.motion import protocol as P
-from icub_teleop.motion.faults import (QUAT_FAULT_SCALE, FaultSpec, StreamFaultInjector,
-                                       apply_replay_faults)
+from icub_teleop.motion.faults import (
+    QUAT_FAULT_SCALE,
+    FaultSpec,
+    StreamFaultInjector,
+    apply_replay_faults,
+)
 from icub_teleop.motion.model import JOINT_INDEX, SEGMENT_INDEX, HumanFrame
+from icub_teleop.motion.source import MvnSource, MvnSourceConfig
 from icub_teleop.motion.synthetic import make_motion
-from icub_teleop.mvn_source import MvnSource, MvnSourceConfig
-from icub_teleop.retargeting import (BLEND, HOLD, REJECTION_REASONS, TRACK, HumanStart,
-                                     ReferenceSmoother, Retargeter, RetargetingConfig,
-                                     RobotTargets, SampleChecks, coast, sample_problem,
-                                     smootherstep, step_problem)
-from icub_teleop.retargeting_mapper import INPUT_HOLDS, RetargetingMapper
-from icub_teleop.run import atomic_write_bytes, atomic_write_json, atomic_write_npz
-from icub_teleop.start_posture import load_start_posture
+from icub_teleop.retargeting.mapper import INPUT_HOLDS, RetargetingMapper
+from icub_teleop.retargeting.retargeter import (
+    BLEND,
+    HOLD,
+    REJECTION_REASONS,
+    TRACK,
+    HumanStart,
+    ReferenceSmoother,
+    Retargeter,
+    RetargetingConfig,
+    RobotTargets,
+    SampleChecks,
+    coast,
+    sample_problem,
+    smootherstep,
+    step_problem,
+)
+from icub_teleop.robot.start_posture import load_start_posture
+from icub_teleop.robot.station import MakeKinematicPlant
 
 TICK = 0.004
 
@@ -378,9 +394,9 @@ def test_one_rejected_sample_costs_no_lag(targets):
 
 # ------------------------------------------- a faulty replay through the mapper
 def _source_and_mapper(targets, motion, spec, hold_s=0.5, T=None):
-    from icub_teleop.teleop_diagram import _shift_motion
+    from icub_teleop.motion.edit import shift_motion
 
-    m = _shift_motion(motion, hold_s)
+    m = shift_motion(motion, hold_s)
     replay = apply_replay_faults(m, spec, t_start=hold_s)
     b = DiagramBuilder()
     src = b.AddSystem(MvnSource(MvnSourceConfig(), replay))

@@ -15,11 +15,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from robustness_helpers import (
+    check_live_run,
+    expected_stream,
+    live_run,
+    operator_file,
+    sender_counts,
+)
 
+from icub_teleop.app.robustness import SafetyConfig
 from icub_teleop.motion.model import NUM_JOINTS
-from icub_teleop.robustness import SafetyConfig
-from robustness_helpers import (check_live_run, expected_stream, live_run, operator_file,
-                                sender_counts)
 
 pytestmark = pytest.mark.slow
 LIMIT = SafetyConfig().max_velocity_step_rad_s

@@ -13,7 +13,6 @@ time)."""
 from __future__ import annotations
 
 import pytest
-
 from robustness_helpers import check_live_run, live_run, operator_file
 
 pytestmark = pytest.mark.slow

@@ -16,14 +16,15 @@ import numpy as np
 import pytest
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
-
-from icub_teleop.diff_ik_controller import DifferentialIkController, load_controller_config
-from icub_teleop.robot import load_robot_config
-from icub_teleop.robustness import SafetyConfig, controller_hold_monitor
-from icub_teleop.run import BuiltDiagram, add_balance_monitor, run_scenario
-from icub_teleop.scenario import load_scenario
-from icub_teleop.station import AddIcubStation, desired_state_for
 from robustness_helpers import REPO, WAIT_S, cli, env
+
+from icub_teleop.app.robustness import SafetyConfig, controller_hold_monitor
+from icub_teleop.app.diagrams import BuiltDiagram, add_balance_monitor
+from icub_teleop.app.run import run_scenario
+from icub_teleop.app.scenario import load_scenario
+from icub_teleop.control.controller import DifferentialIkController, load_controller_config
+from icub_teleop.robot.icub import load_robot_config
+from icub_teleop.robot.station import AddIcubStation, desired_state_for
 
 pytestmark = pytest.mark.slow
 
@@ -91,16 +92,17 @@ class Breaks(LeafSystem):
             raise RuntimeError(f"sensor driver crashed at {context.get_time():.2f} s")
 
 
-def standing_diagram(scenario, extra=None, controller_ref=None, safety=None):
+def standing_diagram(scenario, extra=None, controller_ref=None, safety=None, handles=None):
     """The real iCub station standing, plus `extra` (a system to add) or the
-    DifferentialIkController with q_desired from `controller_ref` (32,)."""
+    DifferentialIkController with q_desired from `controller_ref` (32,)
+    (put in handles["controller"] when handles is a dict)."""
     b = DiagramBuilder()
     station = AddIcubStation(b, scenario.plant_config, load_robot_config(robot=scenario.robot))
     plant, icub = station.plant, station.icub
     monitor = add_balance_monitor(b, station, scenario)
     loggers = {"balance": LogVectorOutput(monitor.GetOutputPort("balance"), b, 0.004),
                "plant_state": LogVectorOutput(plant.get_state_output_port(), b, 0.004)}
-    extras = {}
+    hold_monitor = None
     if controller_ref is None:
         hold = b.AddSystem(ConstantVectorSource(
             desired_state_for(icub, station.posture.joint_vector())))
@@ -113,11 +115,13 @@ def standing_diagram(scenario, extra=None, controller_ref=None, safety=None):
         b.Connect(ctrl.GetOutputPort("desired_state"),
                   plant.get_desired_state_input_port(icub.model_instance))
         loggers["controller_status"] = LogVectorOutput(ctrl.GetOutputPort("status"), b, 0.004)
-        extras["monitor"] = controller_hold_monitor(ctrl, safety)
-        extras["controller"] = ctrl
+        hold_monitor = controller_hold_monitor(ctrl, safety)
+        if handles is not None:
+            handles["controller"] = ctrl
     if extra is not None:
         b.AddSystem(extra)
-    return BuiltDiagram(b.Build(), station, loggers, extras=extras)
+    return BuiltDiagram(b.Build(), station, loggers, monitor,
+                        simulator_monitor=hold_monitor)
 
 
 def _stand(duration_s: float):
@@ -150,9 +154,7 @@ def test_a_controller_that_cannot_solve_holds_then_stops_the_run_with_the_log(tm
     built = {}
 
     def build(s, m, ref):
-        d = standing_diagram(s, controller_ref=ref, safety=safety)
-        built["d"] = d
-        return d
+        return standing_diagram(s, controller_ref=ref, safety=safety, handles=built)
 
     summary = run_scenario(sc, tmp_path / "nan", progress=False,
                            build=lambda s, m: build(s, m, np.full(32, np.nan)))
@@ -160,7 +162,7 @@ def test_a_controller_that_cannot_solve_holds_then_stops_the_run_with_the_log(tm
     assert "held its last safe command" in summary["reason"]
     assert summary["simulated_s"] == pytest.approx(0.2, abs=0.01)
     signals = assert_readable_log(tmp_path / "nan", summary)
-    ctrl = built["d"].extras["controller"]
+    ctrl = built["controller"]
     held = signals["controller_status"][ctrl.status_names().index("fallback_count")]
     assert held[-1] >= 50 and np.all(np.diff(held) >= 0)
     # nothing unsafe was sent: the robot stood still in its start posture
@@ -172,7 +174,7 @@ def test_a_controller_that_cannot_solve_holds_then_stops_the_run_with_the_log(tm
 
 
 def _start_joints(scenario) -> np.ndarray:
-    from icub_teleop.start_posture import load_start_posture
+    from icub_teleop.robot.start_posture import load_start_posture
 
     return load_start_posture(scenario.robot).joint_vector()
 

@@ -11,8 +11,8 @@ import json
 import numpy as np
 import pytest
 
-from icub_teleop.run import run_scenario
-from icub_teleop.scenario import Scenario, load_scenario
+from icub_teleop.app.run import run_scenario
+from icub_teleop.app.scenario import Scenario, load_scenario
 
 pytestmark = pytest.mark.slow
 

@@ -5,8 +5,9 @@ import sys
 
 import pytest
 
-from icub_teleop.run import run_scenario
-from icub_teleop.scenario import ScenarioError, load_scenario, scenario_names
+from icub_teleop.app.run import run_scenario
+from icub_teleop.app.scenario import load_scenario, scenario_names
+from icub_teleop.errors import ScenarioError
 
 
 @pytest.mark.parametrize("name", scenario_names())
@@ -45,7 +46,7 @@ def test_bad_value_is_an_error(tmp_path):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "icub_teleop.cli", *args],
+    return subprocess.run([sys.executable, "-m", "icub_teleop.app.cli", *args],
                           capture_output=True, text=True)
 
 

@@ -4,10 +4,10 @@ puts it down; the take ends with the weight still on the left foot)."""
 
 import numpy as np
 import pytest
-
-from icub_teleop.balance_monitor import SLICES as BAL
-from icub_teleop.support_phase import LOG
 from single_support_helpers import check_single_support, run
+
+from icub_teleop.balance.monitor import SLICES as BAL
+from icub_teleop.balance.support_phase import LOG
 
 pytestmark = pytest.mark.slow
 

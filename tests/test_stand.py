@@ -3,10 +3,9 @@
 import json
 
 import numpy as np
-import pytest
 
-from icub_teleop.run import run_scenario
-from icub_teleop.scenario import Push, load_scenario
+from icub_teleop.app.run import run_scenario
+from icub_teleop.app.scenario import Push, load_scenario
 
 
 def _stand(tmp_path, duration=2.0, **changes):

@@ -4,22 +4,29 @@ lift delayed while the robot's CoM is not there, chatter filtered, aborted
 shifts, the landing waiting for contact, the pass-through in double support;
 and its math (minimum-jerk transfer, filters, targets, bounds)."""
 
-import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from icub_teleop import polygon
-from icub_teleop.motion.model import MotionDataError
+from icub_teleop.balance.support_phase import (
+    Phase,
+    PlannerInputs,
+    PlannerState,
+    SupportPhaseConfig,
+    SupportPhasePlanner,
+    clamp_swing_offset,
+    minimum_jerk,
+    stance_com_target,
+    third_order_step,
+    transfer_duration,
+)
+from icub_teleop.balance.zmp import ZmpCorrectorConfig
+from icub_teleop.errors import MotionDataError
+from icub_teleop.geometry import polygon
 from icub_teleop.motion.synthetic import make_motion
 from icub_teleop.motion.variants import apply_variant
-from icub_teleop.robot import load_robot_config, sole_corners
-from icub_teleop.support_phase import (
-    Phase, PlannerInputs, PlannerState, SupportPhaseConfig, SupportPhasePlanner,
-    clamp_swing_offset, minimum_jerk, stance_com_target, third_order_step, transfer_duration,
-)
-from icub_teleop.zmp import ZmpCorrectorConfig
+from icub_teleop.robot.icub import load_robot_config, sole_corners
 
 P_SC = sole_corners(load_robot_config().feet)
 SOLES = ((np.eye(3), np.array([0.0, 0.068, 0.0])), (np.eye(3), np.array([0.0, -0.068, 0.0])))
@@ -198,7 +205,7 @@ def test_a_robot_whose_com_cannot_follow_delays_the_lift_for_as_long_as_it_takes
     assert r.s.phase == Phase.SHIFT and r.s.lifts == 0
     assert r.planner.support_mode(r.s) == 0 and r.planner.support_stack(r.s) == 0
     log = r.planner.log_vector(r.s, r.t)
-    from icub_teleop.support_phase import LOG
+    from icub_teleop.balance.support_phase import LOG
     assert log[LOG["waiting_s"]] == pytest.approx(5.0, abs=0.01)
     r.stuck = False
     r.run(1, 2.0)

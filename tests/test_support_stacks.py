@@ -8,11 +8,14 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from icub_teleop.diff_ik_controller import (
-    SINGLE_SUPPORT_STACKS, ControllerConfigError, DifferentialIkController, MakeKinematicPlant,
+from icub_teleop.control.controller import (
+    SINGLE_SUPPORT_STACKS,
+    DifferentialIkController,
     load_controller_config,
 )
+from icub_teleop.errors import ControllerConfigError
 from icub_teleop.paths import models_dir
+from icub_teleop.robot.station import MakeKinematicPlant
 
 
 @pytest.fixture(scope="module")

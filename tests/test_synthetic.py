@@ -9,14 +9,23 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from icub_teleop.motion import synthetic
+from icub_teleop.geometry.rotations import quat_from_rpy, quat_to_matrix
+from icub_teleop.motion.joint_angles import joint_angles_from_orientations
 from icub_teleop.motion.model import (
-    FOOT_CONTACT_NAMES, JOINT_INDEX, JOINT_SEGMENTS, NUM_JOINTS, SEGMENT_INDEX,
-    SEGMENT_NAMES, HumanMotion,
+    FOOT_CONTACT_NAMES,
+    JOINT_INDEX,
+    JOINT_SEGMENTS,
+    NUM_JOINTS,
+    SEGMENT_INDEX,
+    SEGMENT_NAMES,
+    HumanMotion,
 )
-from icub_teleop.motion.rotations import joint_angles_from_orientations, quat_to_matrix
 from icub_teleop.motion.synthetic import (
-    CONTACT_HEIGHT, MOTIONS, SEGMENT_MASS_FRACTIONS, Skeleton, make_motion,
+    CONTACT_HEIGHT,
+    MOTIONS,
+    SEGMENT_MASS_FRACTIONS,
+    Skeleton,
+    make_motion,
     segment_com_local,
 )
 
@@ -131,7 +140,7 @@ angles = arrays(np.float64, (NUM_JOINTS, 3),
 def test_forward_kinematics_reproduces_joint_angles(ja, rpy):
     """FK then the MVN angle extraction gives back the angles (|abduction| <
     90 deg, the other two in (-pi, pi))."""
-    q0 = synthetic._quat_from_rpy(rpy)
+    q0 = quat_from_rpy(rpy)
     p, q = SKEL.forward_kinematics(np.array([0.1, -0.2, 0.9]), q0, ja)
     assert np.allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-14)
     assert np.all(q[:, 0] >= 0)
@@ -411,7 +420,7 @@ def test_motion_is_a_function_of_time_not_of_samples(motions):
 
 def test_cli_synth_writes_an_mvnx_that_reads_back(tmp_path, capsys):
     mvnx = pytest.importorskip("icub_teleop.motion.mvnx")
-    from icub_teleop.cli import main
+    from icub_teleop.app.cli import main
 
     out = tmp_path / "one_foot.mvnx"
     assert main(["synth", "one_foot", "--out", str(out), "--rate", "60",
@@ -428,7 +437,7 @@ def test_cli_synth_writes_an_mvnx_that_reads_back(tmp_path, capsys):
 
 
 def test_cli_synth_unknown_motion_is_a_user_error(tmp_path, capsys):
-    from icub_teleop.cli import main
+    from icub_teleop.app.cli import main
 
     assert main(["synth", "moonwalk", "--out", str(tmp_path / "x.mvnx")]) == 2
     err = capsys.readouterr().err

@@ -5,8 +5,7 @@ import pytest
 from pydrake.math import RollPitchYaw
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from icub_teleop.diff_ik_controller import MakeKinematicPlant
-from icub_teleop.tasks import (
+from icub_teleop.control.tasks import (
     BaseTask,
     ComTask,
     FramePoseTask,
@@ -14,12 +13,15 @@ from icub_teleop.tasks import (
     JointReference,
     PostureTask,
     RobotKinematics,
+)
+from icub_teleop.geometry.rotations import (
+    matrix_to_quat,
     quat_exp,
     quat_multiply,
-    quat_to_rotation,
+    quat_to_matrix,
     rotation_log,
-    rotation_to_quat,
 )
+from icub_teleop.robot.station import MakeKinematicPlant
 
 
 @pytest.fixture(scope="module")
@@ -190,10 +192,10 @@ def test_rotation_log_inverts_the_exponential_map():
         for _ in range(5):
             axis = rng.standard_normal(3)
             r = angle * axis / np.linalg.norm(axis)
-            R = quat_to_rotation(quat_exp(r))
+            R = quat_to_matrix(quat_exp(r), normalize=True)
             np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
             r2 = rotation_log(R)
-            np.testing.assert_allclose(quat_to_rotation(quat_exp(r2)), R, atol=1e-9)
+            np.testing.assert_allclose(quat_to_matrix(quat_exp(r2), normalize=True), R, atol=1e-9)
             if angle < np.pi - 1e-3:
                 np.testing.assert_allclose(r2, r, atol=1e-9)
 
@@ -203,10 +205,10 @@ def test_quaternion_helpers_agree_with_drake():
     for _ in range(10):
         a, b = rng.standard_normal(4), rng.standard_normal(4)
         a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
-        np.testing.assert_allclose(quat_to_rotation(quat_multiply(a, b)),
-                                   quat_to_rotation(a) @ quat_to_rotation(b), atol=1e-12)
-        R = quat_to_rotation(a)
-        np.testing.assert_allclose(quat_to_rotation(rotation_to_quat(R)), R, atol=1e-12)
+        np.testing.assert_allclose(quat_to_matrix(quat_multiply(a, b), normalize=True),
+                                   quat_to_matrix(a, normalize=True) @ quat_to_matrix(b, normalize=True), atol=1e-12)
+        R = quat_to_matrix(a, normalize=True)
+        np.testing.assert_allclose(quat_to_matrix(matrix_to_quat(R), normalize=True), R, atol=1e-12)
 
 
 def test_integrate_keeps_a_unit_quaternion_and_moves_the_base_as_asked(kin):
@@ -217,7 +219,7 @@ def test_integrate_keeps_a_unit_quaternion_and_moves_the_base_as_asked(kin):
     assert np.linalg.norm(q1[kin.quat_slice]) == pytest.approx(1.0, abs=1e-14)
     np.testing.assert_allclose(q1[kin.pos_slice], q[kin.pos_slice] + 0.01 * v[3:6])
     np.testing.assert_allclose(q1[kin.joint_q_index], q[kin.joint_q_index] + 0.01 * v[6:])
-    R0, R1 = (quat_to_rotation(x[kin.quat_slice]) for x in (q, q1))
+    R0, R1 = (quat_to_matrix(x[kin.quat_slice], normalize=True) for x in (q, q1))
     np.testing.assert_allclose(rotation_log(R1 @ R0.T), 0.01 * v[:3], atol=1e-12)
 
 
@@ -263,12 +265,12 @@ def test_task_arguments_are_checked(kin):
         JointLimits(np.zeros(3), np.ones(3), np.ones(3), gain=1.5)
 
 
-def test_rpy_to_rotation_is_drakes_roll_pitch_yaw():
+def test_rpy_to_matrix_is_drakes_roll_pitch_yaw():
     """The closed form Rz(yaw) Ry(pitch) Rx(roll) equals Drake's
     RollPitchYaw(...).ToRotationMatrix() over the whole angle ranges."""
-    from icub_teleop.tasks import rpy_to_rotation
+    from icub_teleop.geometry.rotations import rpy_to_matrix
 
     rng = np.random.default_rng(2)
     for rpy in [*rng.uniform(-np.pi, np.pi, (50, 3)), np.zeros(3), [0.0, np.pi / 2, 0.0]]:
-        np.testing.assert_allclose(rpy_to_rotation(np.asarray(rpy)),
+        np.testing.assert_allclose(rpy_to_matrix(np.asarray(rpy)),
                                    RollPitchYaw(rpy).ToRotationMatrix().matrix(), atol=1e-15)

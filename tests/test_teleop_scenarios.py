@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from icub_teleop.balance_monitor import SLICES as BAL
-from icub_teleop.run import run_scenario
-from icub_teleop.scenario import load_scenario
+from icub_teleop.app.run import run_scenario
+from icub_teleop.app.scenario import load_scenario
+from icub_teleop.balance.monitor import SLICES as BAL
 
 PAPER_SCENARIOS = ("squat", "hip_roll", "grasp", "fall_back")
 REAL_TAKES = ("N-squat", "N-shift", "Ntorso", "Nhandling")

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mvn_stream_helpers import assert_frame_equal, random_motion
 
 from icub_teleop.motion import protocol as P
 from icub_teleop.motion.faults import FaultSpec, StreamFaultInjector
 from icub_teleop.motion.udp import KernelStampClock, MvnReceiver, MvnSender
-from mvn_stream_helpers import assert_frame_equal, random_motion
 
 REPO = Path(__file__).resolve().parent.parent
 WAIT_S = 20.0  # generous: only bounds a wait for packets that should arrive
@@ -232,7 +232,7 @@ def _cli(*args) -> list[str]:
     exe = REPO / ".venv" / "bin" / "icub-teleop"
     if exe.exists():
         return [str(exe), *args]
-    return [sys.executable, "-m", "icub_teleop.cli", *args]
+    return [sys.executable, "-m", "icub_teleop.app.cli", *args]
 
 
 def _env():

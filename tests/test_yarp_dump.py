@@ -7,7 +7,8 @@ import warnings
 import numpy as np
 import pytest
 
-from icub_teleop.motion.model import JOINT_INDEX, SEGMENT_INDEX, MotionDataError
+from icub_teleop.errors import MotionDataError
+from icub_teleop.motion.model import JOINT_INDEX, SEGMENT_INDEX
 from icub_teleop.motion.mvnx import FOOT_SEGMENTS
 from icub_teleop.motion.yarp_dump import STREAMS, read_stream, read_yarp_dump
 

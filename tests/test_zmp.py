@@ -1,4 +1,4 @@
-"""The eq. (13) ZMP/LIPM correction (icub_teleop.zmp), without a diagram.
+"""The eq. (13) ZMP/LIPM correction (icub_teleop.balance.zmp), without a diagram.
 
 Every expected value is recomputed here from the LIPM (zmp_test_helpers),
 the closed-form per-axis clamp, Drake's ZmpPlanner or the analytic cosh/sinh
@@ -9,36 +9,14 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from pydrake.common.yaml import yaml_load_typed
 from scipy.optimize import minimize
-
-from icub_teleop.polygon import (
-    DegeneratePolygonError,
-    centroid,
-    contains,
-    convex_hull,
-    project,
-    rect_polygon,
-    shrink,
-    signed_distance,
-)
-from icub_teleop.zmp import (
-    SOLVERS,
-    CorrectorState,
-    ZmpCorrection,
-    ZmpCorrectorConfig,
-    ZmpQp,
-    dcm_coefficients,
-    lipm_zmp_from_positions,
-    solve_qp2_exact,
-)
-
 from zmp_test_helpers import (
-    zmp_test_config,
-    G,
     H_COM,
     POLYGONS,
+    G,
     T,
     capture_point,
     corrected_zmp,
@@ -50,6 +28,28 @@ from zmp_test_helpers import (
     shrunk,
     stack,
     synthetic_reference,
+    zmp_test_config,
+)
+
+from icub_teleop.balance.zmp import (
+    SOLVERS,
+    CorrectorState,
+    ZmpCorrection,
+    ZmpCorrectorConfig,
+    ZmpQp,
+    dcm_coefficients,
+    lipm_zmp_from_positions,
+    solve_qp2_exact,
+)
+from icub_teleop.errors import DegeneratePolygonError
+from icub_teleop.geometry.polygon import (
+    centroid,
+    contains,
+    convex_hull,
+    project,
+    rect_polygon,
+    shrink,
+    signed_distance,
 )
 
 QP_SOLVERS = ["daqp", "osqp", "clarabel", "scs"]

@@ -7,12 +7,18 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
+from zmp_test_helpers import (
+    H_COM,
+    POLYGONS,
+    T,
+    hip_roll_reference,
+    min_jerk_path,
+    run,
+    zmp_test_config,
+)
 
-from icub_teleop.polygon import shrink, signed_distance
-from icub_teleop.zmp import ZmpCorrectorConfig
-from icub_teleop.zmp_corrector import ZmpCorrector
-
-from zmp_test_helpers import zmp_test_config, H_COM, POLYGONS, T, hip_roll_reference, min_jerk_path, run
+from icub_teleop.balance.corrector import ZmpCorrector
+from icub_teleop.geometry.polygon import shrink, signed_distance
 
 
 def _diagram(corrector, desired_source, measured=(0.0, 0.0, H_COM, 0.0, 0.0, 0.0),

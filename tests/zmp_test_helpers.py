@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from icub_teleop.polygon import (
-    DegeneratePolygonError,
+from icub_teleop.balance.zmp import CorrectorState, ZmpCorrection, ZmpCorrectorConfig
+from icub_teleop.errors import DegeneratePolygonError
+from icub_teleop.geometry.polygon import (
     SupportPolygon,
     convex_hull,
     rect_corners,
     shrink,
 )
-from icub_teleop.zmp import CorrectorState, ZmpCorrection, ZmpCorrectorConfig
 
 T = 0.004  # controller period [s]
 G = 9.81
@@ -160,7 +160,7 @@ def zmp_test_config(**kw):
     margin all round. (The shipped default, 4 cm fore-aft and 5.5 cm
     sideways, is for the closed loop on iCub: it leaves no area of a single
     6 cm wide sole, which several tests here use.)"""
-    from icub_teleop.zmp import ZmpCorrectorConfig
+    from icub_teleop.balance.zmp import ZmpCorrectorConfig
 
     kw.setdefault("margin_m", 0.02)
     kw.setdefault("margin_y_m", -1.0)

@@ -37,7 +37,7 @@ models/: bvh_xsens.yaml, bvh_cmu.yaml; auto-detected from the joint names):
    20 deg in its rest pose; no swing without a `rest_axis`. So every segment
    frame is x forward, y left, z up (along the bone) when the body stands
    in MVN's zero pose derived from the BVH rest pose, and the joint angles
-   (rotations.joint_angles_from_orientations) are absolute anatomical
+   (joint_angles.joint_angles_from_orientations) are absolute anatomical
    angles, not angles relative to the calibration frame.
 4. Segment origins: the mean of the map's `origin` joints (default `joint`),
    e.g. the Pelvis at the midpoint of the hip joints for CMU. Segments the
@@ -78,17 +78,25 @@ from typing import Optional, Union
 import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 
+from ..errors import MotionDataError
+from ..geometry.rotations import (
+    matrix_to_quat,
+    min_rotation,
+    quat_to_matrix,
+    rot_axis,
+    rot_z,
+    slerp,
+)
 from ..paths import models_dir
+from .joint_angles import joint_angles_from_orientations
 from .model import (
     NUM_SEGMENTS,
     SEGMENT_INDEX,
     SEGMENT_NAMES,
     CalibrationFrame,
     HumanMotion,
-    MotionDataError,
     pelvis_height_above_ground,
 )
-from .rotations import joint_angles_from_orientations, matrix_to_quat, quat_to_matrix
 from .synthetic import SEGMENT_MASS_FRACTIONS, Skeleton, segment_com_local
 
 PathLike = Union[str, Path]
@@ -535,16 +543,6 @@ def parse_bvh(path: PathLike) -> BvhFile:
 
 # --------------------------------------------------------------- kinematics
 
-def _axis_rotation(axis: str, angle_rad: np.ndarray) -> np.ndarray:
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    R = np.zeros(angle_rad.shape + (3, 3))
-    i = "XYZ".index(axis)
-    j, k = (i + 1) % 3, (i + 2) % 3
-    R[..., i, i] = 1.0
-    R[..., j, j], R[..., j, k], R[..., k, j], R[..., k, k] = c, -s, s, c
-    return R
-
-
 def bvh_forward_kinematics(bvh: BvhFile, values: Optional[np.ndarray] = None,
                            rest: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Global positions (N, J, 3) [file units] and rotations (N, J, 3, 3) of
@@ -570,7 +568,7 @@ def bvh_forward_kinematics(bvh: BvhFile, values: Optional[np.ndarray] = None,
                 if name.endswith("position"):
                     t[:, "XYZ".index(name[0])] = v
                 else:
-                    Ra = _axis_rotation(name[0], np.radians(v))
+                    Ra = rot_axis("XYZ".index(name[0]), np.radians(v))
                     rot = Ra if rot is None else rot @ Ra
             if rot is not None:
                 R_loc = rot
@@ -617,35 +615,6 @@ def _check_map_joints(bvh: BvhFile, m: BvhSkeletonMap) -> None:
 
 
 # ------------------------------------------------------------ segment poses
-
-def _slerp(q0: np.ndarray, q1: np.ndarray, f: float) -> np.ndarray:
-    """(..., 4) quaternions, shortest-path slerp at fraction f."""
-    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
-    q1 = np.where(dot < 0, -q1, q1)
-    dot = np.clip(np.abs(dot), -1.0, 1.0)
-    theta = np.arccos(dot)
-    s = np.sin(theta)
-    small = s < 1e-9
-    with np.errstate(invalid="ignore", divide="ignore"):
-        w0 = np.where(small, 1.0 - f, np.sin((1 - f) * theta) / s)
-        w1 = np.where(small, f, np.sin(f * theta) / s)
-    q = w0 * q0 + w1 * q1
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
-def _min_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector a onto unit vector b."""
-    v = np.cross(a, b)
-    c = float(np.dot(a, b))
-    if c < -1.0 + 1e-12:  # opposite: half turn about any perpendicular axis
-        axis = np.cross(a, [1.0, 0, 0])
-        if np.linalg.norm(axis) < 1e-6:
-            axis = np.cross(a, [0, 1.0, 0])
-        axis /= np.linalg.norm(axis)
-        return 2.0 * np.outer(axis, axis) - np.eye(3)
-    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + K + K @ K / (1.0 + c)
-
 
 @dataclass
 class _Layout:
@@ -706,7 +675,7 @@ def _segment_poses(m: BvhSkeletonMap, lay: _Layout, p_W: np.ndarray, R_Wj: np.nd
         else:
             a, b = (SEGMENT_INDEX[x] for x in s.interpolate)
             p[:, i] = (1.0 - s.fraction) * p[:, a] + s.fraction * p[:, b]
-            q[:, i] = _slerp(q[:, a], q[:, b], s.fraction)
+            q[:, i] = slerp(q[:, a], q[:, b], s.fraction)
     q *= np.where(q[..., :1] < 0, -1.0, 1.0)
     return p, q
 
@@ -769,15 +738,10 @@ def _rest_alignment(bvh: BvhFile, m: BvhSkeletonMap, lay: _Layout,
         if axis:
             d = p_rest_W[lay.tip_joint[seg]] - p_rest_W[lay.origin_joints[seg]].mean(axis=0)
             d = d / np.linalg.norm(d)
-            A[seg] = _min_rotation(T @ np.array(_AXES[axis]), d) @ T
+            A[seg] = min_rotation(T @ np.array(_AXES[axis]), d) @ T
         else:
             A[seg] = T
     return A
-
-
-def _rot_z(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _world_transform(path: str, p: np.ndarray, q: np.ndarray,
@@ -791,7 +755,7 @@ def _world_transform(path: str, p: np.ndarray, q: np.ndarray,
                               " no heading to calibrate on")
     shift = p[SEGMENT_INDEX["Pelvis"]].copy()
     shift[2] = float(np.min(p[_FOOT_IDX, 2]))
-    return _rot_z(-math.atan2(x_axis[1], x_axis[0])), shift
+    return rot_z(-math.atan2(x_axis[1], x_axis[0])), shift
 
 
 def _segment_com_local(m: BvhSkeletonMap, lay: _Layout, p_rest_seg: np.ndarray,

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 
-from .model import HumanMotion, MotionDataError
+from ..errors import MotionDataError
+from .bvh import read_bvh
+from .model import HumanMotion
+from .mvnx import read_mvnx
+from .synthetic import make_motion
+from .yarp_dump import read_yarp_dump
 
 ACCEPTED_KINDS = (
     "a .mvnx file (MVN Analyze/Studio XML export, v3 or v4)",
@@ -20,18 +24,6 @@ def _accepted() -> str:
     return "accepted inputs: " + "; ".join(ACCEPTED_KINDS)
 
 
-def _module(name: str, what: str):
-    """Import icub_teleop.motion.<name> lazily, with a clear error if absent."""
-    try:
-        return importlib.import_module(f".{name}", __package__)
-    except ModuleNotFoundError as e:
-        if e.name != f"{__package__}.{name}":
-            raise
-        raise MotionDataError(
-            f"{what} support is not available: module icub_teleop.motion.{name}"
-            " is not installed") from None
-
-
 def load_motion(spec: str, *, height: float = 1.75, rate_hz: float = 240.0) -> HumanMotion:
     """Load a motion from `spec`: a .mvnx or .bvh path, a YARP dump folder,
     or "synthetic:NAME". height [m] and rate_hz [Hz] apply to synthetic
@@ -41,21 +33,17 @@ def load_motion(spec: str, *, height: float = 1.75, rate_hz: float = 240.0) -> H
         name = spec[len(SYNTHETIC_PREFIX):]
         if not name:
             raise MotionDataError(f"{spec!r}: no synthetic motion name; {_accepted()}")
-        synthetic = _module("synthetic", "synthetic motion")
-        return synthetic.make_motion(name, height=height, rate_hz=rate_hz)
+        return make_motion(name, height=height, rate_hz=rate_hz)
     path = Path(spec).expanduser()
     suffix = path.suffix.lower()
     if path.is_dir():
-        from .yarp_dump import read_yarp_dump
         return read_yarp_dump(path)
     if not path.exists():
         raise MotionDataError(f"{spec}: no such file or folder; {_accepted()}")
     if suffix == ".mvnx":
-        from .mvnx import read_mvnx
         return read_mvnx(path)
     if suffix == ".bvh":
-        bvh = _module("bvh", "BVH")
-        return bvh.read_bvh(path)
+        return read_bvh(path)
     raise MotionDataError(f"{spec}: unknown kind of motion input; {_accepted()}")
 
 

@@ -19,6 +19,8 @@ from typing import Optional
 
 import numpy as np
 
+from ..errors import MotionDataError
+
 SEGMENT_NAMES: tuple[str, ...] = (
     "Pelvis", "L5", "L3", "T12", "T8", "Neck", "Head",
     "RightShoulder", "RightUpperArm", "RightForeArm", "RightHand",
@@ -62,10 +64,6 @@ JOINT_INDEX = {name: i for i, name in enumerate(JOINT_NAMES)}
 
 # Tolerance on |q| - 1 accepted by validation (readers normalise first).
 UNIT_QUATERNION_TOL = 1e-3
-
-
-class MotionDataError(ValueError):
-    """Bad human-motion data: the message names the source and what is wrong."""
 
 
 @dataclass(frozen=True)

@@ -7,9 +7,9 @@ cleared as it goes), ignores namespaces, accepts both joint namings
 
 What the real files showed (shared/data/mvnx, tests/test_mvnx.py):
 - Joint angles: the `jointAngle` field means the same thing in v3 and v4
-  (the convention of rotations.py, also the one of the YARP streamer).
+  (the convention of joint_angles.py, also the one of the YARP streamer).
 - Segment orientations: v3 files (normal and calibration frames) use arm
-  segment frames whose -z axis runs down the arm: the frames of rotations.py,
+  segment frames whose -z axis runs down the arm: the frames of joint_angles.py,
   all aligned with world when the arms hang down (N-pose). v4 files
   (MVN 2019) give the arm segments (upper arm, forearm, hand) frames aligned
   with world in T-pose instead (long axis along -y / +y) and declare the
@@ -17,7 +17,7 @@ What the real files showed (shared/data/mvnx, tests/test_mvnx.py):
   R_A = R_v4 · C_S, C_S = R_tpose,S^T R_tpose-isb,S (identity off the arms).
   The reader applies C_S to every v4 orientation (normal and calibration
   frames) when both `tpose` and `tpose-isb` frames are present, so that
-  `rotations.joint_angles_from_orientations(quat_WS)` reproduces the
+  `joint_angles.joint_angles_from_orientations(quat_WS)` reproduces the
   `jointAngle` field for every file (v3: 3e-4 deg; v4: 2e-3 deg, the worst
   near the gimbal lock of a left elbow at 86 deg abduction).
 - MVN calibration frames are the body model's reference layout, not a
@@ -38,6 +38,9 @@ from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
+from ..errors import MotionDataError
+from ..geometry.rotations import matrix_to_quat, quat_to_matrix
+from .joint_angles import joint_angles_from_orientations
 from .model import (
     FOOT_CONTACT_NAMES,
     JOINT_NAME_ALIASES,
@@ -49,11 +52,9 @@ from .model import (
     SEGMENT_NAMES,
     CalibrationFrame,
     HumanMotion,
-    MotionDataError,
     normalize_quaternions,
     pelvis_height_above_ground,
 )
-from .rotations import joint_angles_from_orientations, matrix_to_quat, quat_to_matrix
 
 PathLike = Union[str, Path]
 

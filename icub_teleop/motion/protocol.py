@@ -44,8 +44,8 @@ from typing import Iterable, Optional, Union
 
 import numpy as np
 
-from .model import (JOINT_SEGMENTS, NUM_JOINTS, NUM_SEGMENTS, SEGMENT_INDEX,
-                    HumanFrame)
+from ..errors import DatagramError
+from .model import JOINT_SEGMENTS, NUM_JOINTS, NUM_SEGMENTS, SEGMENT_INDEX, HumanFrame
 
 DEFAULT_PORT = 9763
 MAGIC = b"MXTP"
@@ -115,16 +115,6 @@ def _local_point_ids() -> tuple[np.ndarray, np.ndarray]:
 
 
 JOINT_PARENT_POINT_IDS, JOINT_CHILD_POINT_IDS = _local_point_ids()
-
-
-class DatagramError(ValueError):
-    """A malformed datagram. `reason` is short and machine-readable
-    ("short_header", "bad_magic", "payload_size_mismatch", ...)."""
-
-    def __init__(self, reason: str, detail: str = ""):
-        super().__init__(f"{reason}: {detail}" if detail else reason)
-        self.reason = reason
-        self.detail = detail
 
 
 # ---------------------------------------------------------------- data types

@@ -10,7 +10,7 @@ construction: the legs come from an analytic leg IK (planted feet stay where
 they are), every segment pose from `Skeleton.forward_kinematics` of the joint
 angles, the CoM from `Skeleton.com` of the poses.
 
-Frames and angles follow `rotations.py`: segment frames x forward, y left,
+Frames and angles follow `joint_angles.py`: segment frames x forward, y left,
 z up, all aligned with world in N-pose (arms hanging down by the sides, all
 joint angles zero); joint angles MVN (x, y, z) = (abduction, internal
 rotation, flexion) with the ISB signs, so equal angles on both sides give a
@@ -65,14 +65,21 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
+from ..geometry.rotations import quat_about_axis, quat_from_rpy, quat_multiply, quat_to_matrix
+from .joint_angles import CHILD_INDEX, JOINT_ANGLE_SIGNS, PARENT_INDEX, angles_from_joint_rotation
 from .model import (
-    FOOT_CONTACT_NAMES, JOINT_INDEX, JOINT_NAMES, JOINT_SEGMENTS, NUM_JOINTS,
-    NUM_SEGMENTS, SEGMENT_INDEX, SEGMENT_NAMES, CalibrationFrame, HumanMotion,
+    FOOT_CONTACT_NAMES,
+    JOINT_INDEX,
+    JOINT_NAMES,
+    JOINT_SEGMENTS,
+    NUM_JOINTS,
+    NUM_SEGMENTS,
+    SEGMENT_INDEX,
+    SEGMENT_NAMES,
+    CalibrationFrame,
+    HumanMotion,
 )
-from .rotations import (
-    CHILD_INDEX, JOINT_ANGLE_SIGNS, PARENT_INDEX, angles_from_joint_rotation,
-    quat_to_matrix,
-)
+from .mvnx import write_mvnx
 
 __all__ = [
     "MOTIONS", "SEGMENT_MASS_FRACTIONS", "SEGMENT_COM_LOCAL_FRACTIONS",
@@ -269,40 +276,13 @@ def segment_com_local(height: float = 1.75) -> np.ndarray:
     return height * np.array(SEGMENT_COM_LOCAL_FRACTIONS)
 
 
-# ---------------------------------------------------------------------------
-# Quaternions (w, x, y, z), exact to rounding (no matrix round trip).
-# ---------------------------------------------------------------------------
-def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    pw, px, py, pz = np.moveaxis(p, -1, 0)
-    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
-    return np.stack([pw * qw - px * qx - py * qy - pz * qz,
-                     pw * qx + px * qw + py * qz - pz * qy,
-                     pw * qy - px * qz + py * qw + pz * qx,
-                     pw * qz + px * qy - py * qx + pz * qw], axis=-1)
-
-
-def _qaxis(axis: int, angle: np.ndarray) -> np.ndarray:
-    angle = np.asarray(angle, dtype=float)
-    q = np.zeros(angle.shape + (4,))
-    q[..., 0] = np.cos(angle / 2)
-    q[..., 1 + axis] = np.sin(angle / 2)
-    return q
-
-
-def _quat_from_rpy(rpy: np.ndarray) -> np.ndarray:
-    """(..., 3) roll, pitch, yaw [rad] -> quaternion of Rz(yaw) Ry(pitch) Rx(roll)."""
-    rpy = np.asarray(rpy, dtype=float)
-    return _qmul(_qmul(_qaxis(2, rpy[..., 2]), _qaxis(1, rpy[..., 1])),
-                 _qaxis(0, rpy[..., 0]))
-
-
 def _joint_quats(joint_angles: np.ndarray) -> np.ndarray:
     """(..., 22, 3) MVN joint angles -> (..., 22, 4) R_PC = Ry(a) Rx(b) Rz(c)."""
     s = JOINT_ANGLE_SIGNS
     b = joint_angles[..., 0] * s[:, 0]
     c = joint_angles[..., 1] * s[:, 1]
     a = joint_angles[..., 2] * s[:, 2]
-    return _qmul(_qmul(_qaxis(1, a), _qaxis(0, b)), _qaxis(2, c))
+    return quat_multiply(quat_multiply(quat_about_axis(1, a), quat_about_axis(0, b)), quat_about_axis(2, c))
 
 
 # ---------------------------------------------------------------------------
@@ -363,7 +343,7 @@ class Skeleton:
             if pi not in R_parent:
                 R_parent[pi] = quat_to_matrix(q[..., pi, :])
             p[..., ci, :] = p[..., pi, :] + R_parent[pi] @ self.joint_offsets[j]
-            q[..., ci, :] = _qmul(q[..., pi, :], q_pc[..., j, :])
+            q[..., ci, :] = quat_multiply(q[..., pi, :], q_pc[..., j, :])
         q /= np.linalg.norm(q, axis=-1, keepdims=True)
         q *= np.where(q[..., :1] < 0, -1.0, 1.0)
         return p, q
@@ -802,7 +782,7 @@ def _realise(skel: Skeleton, plan: _Plan, rate_hz: float):
     for name, keys in plan.joints.items():
         upper[:, JOINT_INDEX[name], :] = np.radians(_track(t, keys))
     rpy = np.radians(_track(t, plan.pelvis_rpy))
-    q_pelvis = _quat_from_rpy(rpy)
+    q_pelvis = quat_from_rpy(rpy)
     z = skel.pelvis_height - H * _track(t, plan.pelvis_drop, quadratic_at_zero=True)
     feet = {"Left": _foot_targets(skel, t, plan.left_foot, "Left"),
             "Right": _foot_targets(skel, t, plan.right_foot, "Right")}
@@ -870,8 +850,6 @@ def make_motion(name: str, height: float = 1.75, rate_hz: float = 240.0,
 
 def cli_synth(args) -> int:
     """`icub-teleop synth MOTION --out FILE.mvnx [--height H] [--rate HZ]`."""
-    from .mvnx import write_mvnx
-
     motion = make_motion(args.motion, height=args.height, rate_hz=args.rate)
     write_mvnx(motion, args.out)
     print(f"wrote {args.out}: synthetic {args.motion}, {motion.num_samples} frames"

@@ -36,10 +36,20 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Callable, Iterable, Optional, Protocol
 
+from .faults import FaultSpec, StreamFaultInjector
+from .load import load_motion
 from .model import HumanFrame, HumanMotion
-from .protocol import (DEFAULT_MAX_PAYLOAD, DEFAULT_MESSAGE_TYPES, DEFAULT_PORT,
-                       REQUIRED_FOR_FRAME, StreamDecoder, StreamSample, StreamStats,
-                       clock_time_of_day, encode_sample)
+from .protocol import (
+    DEFAULT_MAX_PAYLOAD,
+    DEFAULT_MESSAGE_TYPES,
+    DEFAULT_PORT,
+    REQUIRED_FOR_FRAME,
+    StreamDecoder,
+    StreamSample,
+    StreamStats,
+    clock_time_of_day,
+    encode_sample,
+)
 
 _MAX_DATAGRAM = 65535
 DRAIN_MODES = ("thread", "reader")
@@ -485,9 +495,6 @@ def cli_stream(args) -> int:
     """`icub-teleop stream SRC [--host] [--port] [--speed] [--loop] [--fault]
     [--character-id]`: one status line at start, a summary at the end;
     Ctrl-C ends the stream cleanly."""
-    from .load import load_motion  # lazily: the readers are heavy
-    from .faults import FaultSpec, StreamFaultInjector
-
     if not args.speed > 0:
         raise ValueError(f"--speed must be positive, got {args.speed}")
     spec = FaultSpec.parse(args.fault) if args.fault else FaultSpec()

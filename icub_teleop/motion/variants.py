@@ -18,7 +18,8 @@ import dataclasses
 
 import numpy as np
 
-from .model import HumanMotion, MotionDataError
+from ..errors import MotionDataError
+from .model import HumanMotion
 
 __all__ = ["VARIANTS", "apply_variant", "compress_time", "without_com_shift"]
 

@@ -31,17 +31,17 @@ from typing import Optional, Union
 
 import numpy as np
 
+from ..errors import MotionDataError
+from .joint_angles import joint_angles_from_orientations
 from .model import (
     NUM_JOINTS,
     NUM_SEGMENTS,
     CalibrationFrame,
     HumanMotion,
-    MotionDataError,
     normalize_quaternions,
     pelvis_height_above_ground,
 )
 from .mvnx import ground_height
-from .rotations import joint_angles_from_orientations
 
 PathLike = Union[str, Path]
 

@@ -1,0 +1,142 @@
+"""The `icub-teleop` command line (DESIGN.md §6: keep these names).
+
+Each subcommand's work lives in its module; this file only parses arguments
+and turns user errors into one clear line and a non-zero exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import os
+import sys
+from pathlib import Path
+
+from ..errors import MotionDataError, UsageError
+
+
+def _add_run(sub):
+    p = sub.add_parser("run", help="run a scenario (simulation or kinematic)")
+    p.add_argument("scenario", help="a scenario name in diagrams/ or a YAML path")
+    p.add_argument("--input", dest="input", default=None,
+                   help="motion source: .mvnx, .bvh, a YARP-dump folder, "
+                        "synthetic:MOTION, or udp://HOST:PORT (live)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="simulated seconds (default: the motion's length)")
+    p.add_argument("--out", default=None, help="run folder (default logs/<scenario>-<UTC>)")
+    p.add_argument("--meshcat", action="store_true", help="open Meshcat and print its URL")
+    p.add_argument("--no-zmp-correction", action="store_true",
+                   help="disable the ZMP correction (pass-through), for ablations")
+    p.add_argument("--kinematic", action="store_true",
+                   help="no physics: integrate the controller's own model (fast retargeting: "
+                        "a plain loop at the recording's rate; with --meshcat the kinematic "
+                        "diagram, to watch it)")
+    p.add_argument("--fault", default=None,
+                   help="inject faults into the replayed source, e.g. nan=0.01,jump=0.005")
+    p.add_argument("--start", type=float, default=None,
+                   help="replay the recording from this time [s] (its operator start)")
+    p.add_argument("--end", type=float, default=None, help="... to this time [s]")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func="icub_teleop.app.run:cli_run")
+
+
+def _add_stream(sub):
+    p = sub.add_parser("stream", help="send a recording as an Xsens MVN network streamer")
+    p.add_argument("src", help=".mvnx, .bvh, YARP-dump folder or synthetic:MOTION")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=9763)
+    p.add_argument("--speed", type=float, default=1.0, help="playback speed factor")
+    p.add_argument("--loop", action="store_true", help="loop the recording forever")
+    p.add_argument("--fault", default=None,
+                   help="fault injection, e.g. loss=0.1,dropout=0.5@3.0,reorder=0.05")
+    p.add_argument("--character-id", type=int, default=0)
+    p.set_defaults(func="icub_teleop.motion.udp:cli_stream")
+
+
+def _add_synth(sub):
+    p = sub.add_parser("synth", help="write a synthetic operator's motion as MVNX")
+    p.add_argument("motion", help="n_pose, squat, hip_roll, grasp, arms, one_foot, fall_back")
+    p.add_argument("--out", required=True, help="output .mvnx file")
+    p.add_argument("--height", type=float, default=1.75, help="operator body height [m]")
+    p.add_argument("--rate", type=float, default=240.0, help="sample rate [Hz]")
+    p.set_defaults(func="icub_teleop.motion.synthetic:cli_synth")
+
+
+def _add_diagram(sub):
+    p = sub.add_parser("diagram", help="render the teleoperation diagram to diagrams/teleop.svg")
+    p.add_argument("--scenario", default="squat")
+    p.add_argument("--out", default=None, help="output .svg (default diagrams/teleop.svg)")
+    p.set_defaults(func="icub_teleop.app.diagrams:cli_diagram")
+
+
+def _add_plot(sub):
+    p = sub.add_parser("plot", help="(re)make the plots of a run folder")
+    p.add_argument("run_dir")
+    p.set_defaults(func="icub_teleop.app.plots:cli_plot")
+
+
+def _add_compare(sub):
+    p = sub.add_parser("compare", help="run scenarios with and without the ZMP correction, "
+                                       "side by side (table and Fig. 5/6-style plots)")
+    p.add_argument("scenarios", nargs="*", help="default: squat hip_roll grasp fall_back")
+    p.add_argument("--out", default=None, help="folder (default logs/compare-<UTC>)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func="icub_teleop.app.compare:cli_compare")
+
+
+def _add_bench(sub):
+    p = sub.add_parser("bench", help="run the benchmarks (writes a JSON report)")
+    p.add_argument("--out", default=None, help="report path (default logs/bench-<UTC>.json)")
+    p.add_argument("--only", default=None, help="comma-separated benchmark names")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions")
+    p.add_argument("--markdown", default=None, help="also write the table as markdown here")
+    p.set_defaults(func="icub_teleop.app.cli:_bench")
+
+
+def _bench(args) -> int:
+    """`icub-teleop bench`: benchmarks/__main__.py of the source checkout
+    (not part of the installed package)."""
+    root = Path(__file__).resolve().parents[2]
+    if not (root / "benchmarks" / "__main__.py").is_file():
+        raise UsageError("the benchmarks come with the source checkout (benchmarks/), "
+                        f"not found next to {Path(__file__).parent}")
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    return _resolve("benchmarks.__main__:cli_bench")(args)
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="icub-teleop",
+        description="Whole-body retargeting of Xsens MVN motion onto iCub (Drake).")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in (_add_run, _add_stream, _add_synth, _add_diagram, _add_plot, _add_compare,
+                _add_bench):
+        add(sub)
+    return parser
+
+
+def _resolve(spec: str):
+    module, func = spec.split(":")
+    return getattr(importlib.import_module(module), func)
+
+
+def main(argv=None) -> int:
+    args = make_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    try:
+        rc = _resolve(args.func)(args)
+    except KeyboardInterrupt:
+        print("icub-teleop: interrupted", file=sys.stderr)
+        return 130
+    except (UsageError, MotionDataError, FileNotFoundError, ValueError) as e:
+        if os.environ.get("ICUB_TELEOP_DEBUG"):
+            raise
+        print(f"icub-teleop: error: {e}", file=sys.stderr)
+        return 2
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

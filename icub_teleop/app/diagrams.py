@@ -1,0 +1,343 @@
+"""The diagrams a scenario runs, built from its configs, with typed handles.
+
+`MakeDiagram(scenario, meshcat)` builds `MakeStandDiagram` (the PD actuators
+hold the start posture) or `MakeTeleopDiagram` (the whole teleoperation
+loop) and returns a `BuiltDiagram`: the diagram, its station, its loggers by
+signal name and, for teleoperation, the systems (`TeleopSystems`) that the
+run's summary, progress line and safety monitor read.
+
+The teleoperation diagram:
+
+```
+ MvnSource ─human_frame─▶ RetargetingMapper ─p_WCoM_desired, contact_mode─▶ SupportPhaseManager ─p_WCoM_desired─▶ ZmpCorrector ─p/v_WCoM_corrected─▶ DifferentialIkController ─desired_state─▶ plant (iCub + ground, SAP 1 ms, PD actuators)
+                                  │ q_desired, base_ref ─────────────────────────────│── support_stack, feet_offset ──────────────────────────▶ │                                       │
+ BalanceMonitor ◀─ contact results, state, support_mode ── com_state, feet_polygon ─▶ ZmpCorrector (margin_mode)   ◀──────────── plant_state ─────────────┘
+```
+
+The SupportPhaseManager (balance/support_phase.py) turns the mapper's contact mode
+into safe transitions to and from single support: it moves the CoM over
+the stance foot before the BalanceMonitor's `feet_polygon` (the planned
+stance feet, its `support_mode` output) shrinks to that sole, switches the
+controller's stack and lifts the swing foot; in double support it passes
+the mapper's CoM through unchanged.
+
+With `scenario.kinematic` there is no physics: the controller integrates its
+own configuration (open loop) and a KinematicRobot system turns it into the
+"plant state" that everything else reads; the scene is drawn from it with
+MultibodyPositionToGeometryPose (robot.station.AddKinematicStation). The
+kinematic fast path (app/kinematic.py) computes the same signals without a
+Simulator.
+"""
+
+import sys
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable, Optional
+
+import pydot
+from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
+
+from ..balance.corrector import ZmpCorrector
+from ..balance.monitor import BalanceMonitor
+from ..balance.support_phase import SupportPhaseManager
+from ..control.controller import DifferentialIkController
+from ..motion.edit import shift_motion
+from ..motion.faults import apply_replay_faults
+from ..motion.model import HumanMotion
+from ..motion.source import MvnSource
+from ..paths import diagrams_dir
+from ..retargeting.mapper import RetargetingMapper
+from ..retargeting.retargeter import RobotTargets
+from ..robot.icub import load_robot_config
+from ..robot.kinematic_robot import KinematicRobot
+from ..robot.station import AddIcubStation, AddKinematicStation, Station, desired_state_for
+from .disturbance import BasePush
+from .meshcat_viz import TeleopVisualizer, set_default_camera
+from .robustness import controller_hold_monitor
+from .scenario import Scenario, load_scenario, load_scenario_motion
+
+__all__ = ["BuiltDiagram", "MakeDiagram", "MakeStandDiagram", "MakeTeleopDiagram",
+           "TeleopSystems"]
+
+
+@dataclass
+class TeleopSystems:
+    """The teleoperation diagram's systems, for whoever reads their state."""
+
+    source: MvnSource
+    mapper: RetargetingMapper
+    zmp: ZmpCorrector
+    controller: DifferentialIkController
+    monitor: BalanceMonitor
+    support_phase: SupportPhaseManager
+    motion: Optional[HumanMotion]  # the replayed recording (lead-in included); None live
+
+
+@dataclass
+class BuiltDiagram:
+    """A diagram ready to simulate and what the run needs around it.
+
+    loggers: the logged signals by name (the keys of signals.npz).
+    monitor: the balance monitor (every scenario has one).
+    teleop: the teleoperation systems (None for `stand`).
+    duration_s: the scenario's length when its duration_s is 0: the
+      replayed recording with its lead-in, plus 0.5 s (None: no recording).
+    simulator_monitor: a Simulator monitor stopping a run that cannot go on
+      (robustness.controller_hold_monitor), or None.
+    closers: called once when the run ends (a live source's receiver).
+    """
+
+    diagram: Diagram
+    station: Station
+    loggers: dict[str, VectorLogSink]
+    monitor: BalanceMonitor
+    visualizer: Optional[MeshcatVisualizer] = None
+    meshcat: Optional[Meshcat] = None
+    teleop: Optional[TeleopSystems] = None
+    duration_s: Optional[float] = None
+    simulator_monitor: Optional[Callable[..., EventStatus]] = None
+    closers: list[Callable[[], None]] = field(default_factory=list)
+
+    def close(self) -> None:
+        """Run every closer once, whatever each one raises."""
+        closers, self.closers = self.closers, []
+        for close in closers:
+            try:
+                close()
+            except Exception:
+                pass
+
+
+def add_meshcat_visualizer(builder: DiagramBuilder, station: Station, scenario: Scenario,
+                           meshcat: Optional[Meshcat]):
+    if meshcat is None:
+        return None
+    set_default_camera(meshcat)
+    params = MeshcatVisualizerParams(
+        publish_period=scenario.visualization.publish_period, role=Role.kIllustration,
+        delete_on_initialization_event=True)
+    return MeshcatVisualizer.AddToBuilder(builder, station.scene_graph, meshcat, params)
+
+
+def add_balance_monitor(builder: DiagramBuilder, station: Station, scenario: Scenario
+                        ) -> BalanceMonitor:
+    plant = station.plant
+    monitor = builder.AddSystem(BalanceMonitor(plant, station.icub, scenario.balance))
+    builder.Connect(plant.get_state_output_port(), monitor.GetInputPort("plant_state"))
+    builder.Connect(plant.get_contact_results_output_port(),
+                    monitor.GetInputPort("contact_results"))
+    return monitor
+
+
+def add_pushes(builder: DiagramBuilder, station: Station, scenario: Scenario) -> None:
+    if not scenario.pushes:
+        return
+    base = station.plant.GetBodyByName(station.icub.base_body_name,
+                                       station.icub.model_instance)
+    push = builder.AddSystem(BasePush(base.index(), scenario.pushes))
+    builder.Connect(push.get_output_port(), station.plant.get_applied_spatial_force_input_port())
+
+
+def MakeStandDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> BuiltDiagram:
+    """The `stand` scenario: the PD actuators hold the start posture."""
+    builder = DiagramBuilder()
+    station = AddIcubStation(builder, scenario.plant_config,
+                             load_robot_config(robot=scenario.robot),
+                             base_height_offset_m=scenario.initial_base_height_offset_m)
+    icub = station.icub
+    hold = builder.AddSystem(ConstantVectorSource(
+        desired_state_for(icub, station.posture.joint_vector())))
+    hold.set_name("start_posture")
+    builder.Connect(hold.get_output_port(),
+                    station.plant.get_desired_state_input_port(icub.model_instance))
+    monitor = add_balance_monitor(builder, station, scenario)
+    add_pushes(builder, station, scenario)
+    period = scenario.log.period_s
+    loggers = {
+        "balance": LogVectorOutput(monitor.GetOutputPort("balance"), builder, period),
+        "contact_mask": LogVectorOutput(monitor.GetOutputPort("contact_mask"), builder, period),
+        "support_polygon": LogVectorOutput(
+            monitor.GetOutputPort("support_polygon_vertices"), builder, period),
+        "plant_state": LogVectorOutput(station.plant.get_state_output_port(), builder, period),
+    }
+    for name, logger in loggers.items():
+        logger.set_name(f"log_{name}")
+    viz = add_meshcat_visualizer(builder, station, scenario, meshcat)
+    diagram = builder.Build()
+    diagram.set_name(f"icub_{scenario.name}")
+    return BuiltDiagram(diagram, station, loggers, monitor, viz, meshcat)
+
+
+def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> BuiltDiagram:
+    """The teleoperation diagram of `scenario` (see the module docstring)."""
+    robot_cfg = load_robot_config(robot=scenario.robot)
+    builder = DiagramBuilder()
+    if scenario.kinematic:
+        station = AddKinematicStation(builder, robot_cfg)
+    else:
+        station = AddIcubStation(builder, scenario.plant_config, robot_cfg,
+                                 base_height_offset_m=scenario.initial_base_height_offset_m)
+    plant, icub = station.plant, station.icub
+
+    # ---- source
+    motion = load_scenario_motion(scenario)
+    src_cfg = scenario.mvn_source
+    if scenario.motion.is_live:
+        host, port = scenario.motion.live_address()
+        # the scenario's settings (drain, latch lead, ...) at the input's address
+        src_cfg = replace(src_cfg, mode="live", host=host, port=port)
+        source = builder.AddSystem(MvnSource(src_cfg))
+        print(f"live: listening for the MVN network stream on udp://{host}:"
+              f"{source.receiver.port}", file=sys.stderr, flush=True)
+    else:
+        motion = shift_motion(motion, scenario.motion.hold_start_s)
+        replay = motion
+        if scenario.motion.fault:  # applied as samples are read (motion.faults.FaultyMotion)
+            replay = apply_replay_faults(motion, scenario.motion.fault,
+                                         t_start=max(scenario.motion.hold_start_s, 0.0))
+        source = builder.AddSystem(MvnSource(src_cfg, replay))
+    source.set_name("mvn_source")
+
+    # ---- mapper, ZMP corrector, controller
+    targets = RobotTargets.from_plant(plant, icub, station.posture)
+    mapper = builder.AddSystem(RetargetingMapper.for_motion(targets, motion, scenario.retargeting))
+    mapper.set_name("retargeting_mapper")
+    zmp = builder.AddSystem(ZmpCorrector(scenario.zmp, default_polygon=targets.support))
+    zmp.set_name("zmp_corrector")
+    controller = builder.AddSystem(DifferentialIkController(plant, icub, scenario.controller))
+    controller.set_name("diff_ik_controller")
+    phases = builder.AddSystem(SupportPhaseManager(
+        plant, icub, targets.q_start, scenario.support_phase, scenario.zmp,
+        single_support_available=scenario.controller.has_single_support()))
+
+    if scenario.kinematic:
+        robot = builder.AddSystem(KinematicRobot(plant, icub))
+        builder.Connect(controller.GetOutputPort("configuration"), robot.GetInputPort("configuration"))
+        builder.Connect(controller.GetOutputPort("desired_state"), robot.GetInputPort("desired_state"))
+        state_port = robot.GetOutputPort("state")
+        builder.Connect(robot.GetOutputPort("position"), station.to_geometry_pose.get_input_port())
+        monitor = builder.AddSystem(BalanceMonitor(plant, icub, scenario.balance))
+        builder.Connect(state_port, monitor.GetInputPort("plant_state"))
+    else:
+        state_port = plant.get_state_output_port()
+        builder.Connect(controller.GetOutputPort("desired_state"),
+                        plant.get_desired_state_input_port(icub.model_instance))
+        monitor = add_balance_monitor(builder, station, scenario)
+        add_pushes(builder, station, scenario)
+        builder.Connect(plant.get_contact_results_output_port(),
+                        phases.GetInputPort("contact_results"))
+
+    # every delivered sample, so that each one is checked (issue 9)
+    builder.Connect(source.GetOutputPort("human_frames"), mapper.GetInputPort("human_frames"))
+    # support phases: mapper -> manager -> corrector, monitor (polygon feet), controller
+    for name in ("contact_mode", "p_WCoM_desired", "q_desired"):
+        builder.Connect(mapper.GetOutputPort(name), phases.GetInputPort(name))
+    builder.Connect(state_port, phases.GetInputPort("plant_state"))
+    builder.Connect(monitor.GetOutputPort("com_state"), phases.GetInputPort("com_state"))
+    builder.Connect(monitor.GetOutputPort("contact_mask"), phases.GetInputPort("contact_mask"))
+    for name in ("p_WCoM_corrected", "v_WCoM_corrected"):
+        builder.Connect(zmp.GetOutputPort(name), phases.GetInputPort(name))
+    builder.Connect(controller.GetOutputPort("configuration"),
+                    phases.GetInputPort("controller_configuration"))
+    builder.Connect(phases.GetOutputPort("support_mode"), monitor.GetInputPort("contact_mode"))
+    builder.Connect(phases.GetOutputPort("p_WCoM_desired"), zmp.GetInputPort("p_WCoM_desired"))
+    builder.Connect(phases.GetOutputPort("margin_mode"), zmp.GetInputPort("margin_mode"))
+    for name in ("support_stack", "feet_offset", "feet_offset_rate"):
+        builder.Connect(phases.GetOutputPort(name), controller.GetInputPort(name))
+    builder.Connect(monitor.GetOutputPort("com_state"), zmp.GetInputPort("com_state_measured"))
+    builder.Connect(monitor.GetOutputPort("feet_polygon"), zmp.GetInputPort("support_polygon"))
+    builder.Connect(mapper.GetOutputPort("q_desired"), controller.GetInputPort("q_desired"))
+    builder.Connect(mapper.GetOutputPort("q_desired_rate"), controller.GetInputPort("q_desired_rate"))
+    builder.Connect(mapper.GetOutputPort("base_ref"), controller.GetInputPort("base_ref"))
+    builder.Connect(zmp.GetOutputPort("p_WCoM_corrected"), controller.GetInputPort("p_WCoM_ref"))
+    builder.Connect(zmp.GetOutputPort("v_WCoM_corrected"), controller.GetInputPort("v_WCoM_ref"))
+    builder.Connect(state_port, controller.GetInputPort("plant_state"))
+
+    # ---- loggers
+    period = scenario.log.period_s
+    logged = {
+        "human_q": mapper.GetOutputPort("human_q"),
+        "q_desired": mapper.GetOutputPort("q_desired"),
+        "base_ref": mapper.GetOutputPort("base_ref"),
+        "contact_mode": mapper.GetOutputPort("contact_mode"),
+        "mapper_status": mapper.GetOutputPort("status"),
+        "mapper_rejections": mapper.GetOutputPort("rejections"),
+        "mapper_input": mapper.GetOutputPort("input_status"),
+        "clamp_counts": mapper.GetOutputPort("clamp_counts"),
+        "com_desired": mapper.GetOutputPort("p_WCoM_desired"),
+        "com_planned": phases.GetOutputPort("p_WCoM_desired"),
+        "support_phase": phases.GetOutputPort("support_phase"),
+        "zmp_polygon": phases.GetOutputPort("zmp_polygon_vertices"),
+        "com_corrected": zmp.GetOutputPort("p_WCoM_corrected"),
+        "com_velocity_corrected": zmp.GetOutputPort("v_WCoM_corrected"),
+        "zmp_corrector": zmp.GetOutputPort("p_WZmp"),
+        "zmp_status": zmp.GetOutputPort("status"),
+        "q_cmd": controller.GetOutputPort("desired_state"),
+        "controller_status": controller.GetOutputPort("status"),
+        "source_status": source.GetOutputPort("status"),
+        "balance": monitor.GetOutputPort("balance"),
+        "contact_mask": monitor.GetOutputPort("contact_mask"),
+        "support_polygon": monitor.GetOutputPort("support_polygon_vertices"),
+        "plant_state": state_port,
+    }
+    loggers = {}
+    for name, port in logged.items():
+        loggers[name] = LogVectorOutput(port, builder, period)
+        loggers[name].set_name(f"log_{name}")
+
+    # ---- visualization
+    viz = None
+    if meshcat is not None:
+        if scenario.kinematic:
+            set_default_camera(meshcat)
+            viz = MeshcatVisualizer.AddToBuilder(
+                builder, station.scene_graph, meshcat,
+                MeshcatVisualizerParams(publish_period=scenario.visualization.publish_period,
+                                        role=Role.kIllustration))
+        else:
+            viz = add_meshcat_visualizer(builder, station, scenario, meshcat)
+        human_start = None if motion is None else motion.start_frame()
+        scale = targets.base_height / (motion.pelvis_height() if motion is not None else 1.0)
+        tv = builder.AddSystem(TeleopVisualizer(
+            meshcat, scenario.visualizer, human_start=human_start,
+            ground_z=0.0 if motion is None else motion.ground_z,
+            scale=scale if motion is not None else 0.55))
+        builder.Connect(source.GetOutputPort("human_frame"), tv.GetInputPort("human_frame"))
+        builder.Connect(mapper.GetOutputPort("p_WCoM_desired"), tv.GetInputPort("p_WCoM_desired"))
+        builder.Connect(zmp.GetOutputPort("p_WCoM_corrected"), tv.GetInputPort("p_WCoM_corrected"))
+        builder.Connect(monitor.GetOutputPort("com_state"), tv.GetInputPort("com_state"))
+        builder.Connect(monitor.GetOutputPort("p_WZmp_lipm"), tv.GetInputPort("p_WZmp"))
+        builder.Connect(monitor.GetOutputPort("support_polygon"), tv.GetInputPort("support_polygon"))
+
+    diagram = builder.Build()
+    diagram.set_name(f"icub_teleop_{scenario.name}")
+    systems = TeleopSystems(source, mapper, zmp, controller, monitor, phases, motion)
+    return BuiltDiagram(
+        diagram, station, loggers, monitor, viz, meshcat, teleop=systems,
+        duration_s=None if motion is None else float(motion.t[-1] - motion.t[0]) + 0.5,
+        simulator_monitor=controller_hold_monitor(controller, scenario.safety),
+        closers=[source.close])
+
+
+def MakeDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> BuiltDiagram:
+    """The diagram of `scenario`'s mode: stand or teleop."""
+    if scenario.mode == "stand":
+        return MakeStandDiagram(scenario, meshcat)
+    return MakeTeleopDiagram(scenario, meshcat)
+
+
+# ---------------------------------------------------------------- CLI
+def cli_diagram(args) -> int:
+    """`icub-teleop diagram`: the teleoperation diagram as SVG (Graphviz)."""
+    scenario = load_scenario(args.scenario)
+    scenario.log.replay_html = False
+    built = MakeTeleopDiagram(scenario)
+    dot = built.diagram.GetGraphvizString(max_depth=1)
+    out = Path(args.out) if args.out else diagrams_dir() / "teleop.svg"
+    (graph,) = pydot.graph_from_dot_data(dot)
+    out.write_bytes(graph.create_svg())
+    print(f"wrote {out}")
+    built.close()
+    return 0

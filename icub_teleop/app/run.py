@@ -1,0 +1,253 @@
+"""Run a scenario and write its run folder.
+
+`run_scenario(scenario, out_dir)` builds the scenario's diagram
+(diagrams.MakeDiagram), simulates it for its duration and writes, atomically
+(run_folder) and whatever ends the run (the end, Ctrl-C, an exception in a
+system, a Simulator monitor such as robustness.controller_hold_monitor; then
+summary.json has `completed: false` and the `reason`, and signals.npz what
+was logged so far):
+  scenario.yaml  the resolved scenario (yaml_dump_typed)
+  summary.json   figures of merit (`fell`, `completed`, ...: summary.py)
+  signals.npz    every logged signal, with `<name>.t` sample times
+  replay.html    a self-contained Meshcat recording (when enabled)
+  *.png          plots (teleop runs: plots.py)
+A kinematic replay with nothing to watch live runs the kinematic fast path
+(kinematic.run_kinematic) instead of a Simulator.
+"""
+
+import signal
+import sys
+import time
+import traceback
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+from pydrake.common.yaml import yaml_dump_typed
+from pydrake.geometry import Meshcat, StartMeshcat
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+
+from ..errors import ScenarioError, UsageError
+from .diagrams import BuiltDiagram, MakeDiagram, MakeTeleopDiagram
+from .kinematic import run_kinematic
+from .meshcat_viz import offline_meshcat
+from .plots import make_plots
+from .run_folder import atomic_write_bytes, atomic_write_json, atomic_write_npz, default_run_dir
+from .scenario import Scenario, load_scenario
+from .summary import balance_summary, progress_text, teleop_run_summary
+
+__all__ = ["LIVE_BEHIND_RTF", "collect_signals", "live_behind_real_time", "run_scenario"]
+
+Builder = Callable[[Scenario, Optional[Meshcat]], BuiltDiagram]
+
+
+def collect_signals(built: BuiltDiagram, context) -> dict[str, np.ndarray]:
+    """Every logger's data (size, N) by signal name, and `<name>.t` its
+    sample times [s]."""
+    out = {}
+    for name, logger in built.loggers.items():
+        log = logger.FindLog(context)
+        out[name] = log.data().copy()
+        out[f"{name}.t"] = log.sample_times().copy()
+    return out
+
+
+def _uses_fast_path(scenario: Scenario, meshcat: Optional[Meshcat]) -> bool:
+    """A kinematic replay with nothing to watch live: no Simulator needed."""
+    return (scenario.kinematic and scenario.mode == "teleop" and not scenario.motion.is_live
+            and meshcat is None)
+
+
+def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
+                 meshcat: Optional[Meshcat] = None, record_html: Optional[bool] = None,
+                 progress: bool = True, build: Optional[Builder] = None) -> dict:
+    """Build, simulate for scenario.duration_s and write the run folder.
+    Returns the summary (also written to summary.json).
+
+    build: the diagram builder (default diagrams.MakeDiagram). Without one, a
+    kinematic replay without meshcat runs the kinematic fast path, unless the
+    recording leaves double support with single-support stacks configured
+    (the fast path runs the double-support stack only): then the kinematic
+    diagram."""
+    if build is None and _uses_fast_path(scenario, meshcat):
+        summary = run_kinematic(scenario, out_dir, record_html=record_html, progress=progress)
+        if summary is not None:
+            return summary
+        if progress:
+            print("  the recording leaves double support: running the kinematic diagram",
+                  file=sys.stderr, flush=True)
+        build = MakeTeleopDiagram
+    build = build or MakeDiagram
+    out_dir = Path(out_dir) if out_dir else default_run_dir(scenario.name)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(out_dir / "scenario.yaml", yaml_dump_typed(scenario).encode())
+    record_html = scenario.log.replay_html if record_html is None else record_html
+    if record_html and meshcat is None:
+        meshcat = offline_meshcat()
+    summary: dict = {"scenario": scenario.name, "completed": False, "reason": None,
+                     "run_dir": str(out_dir)}
+    built = None
+    simulator = None
+    wall0 = time.perf_counter()
+    t_sim = 0.0
+    previous_sigint = signal.getsignal(signal.SIGINT)
+    try:
+        built = build(scenario, meshcat)
+        simulator = Simulator(built.diagram)
+        ApplySimulatorConfig(scenario.simulator_config, simulator)
+        if built.simulator_monitor is not None:
+            simulator.set_monitor(built.simulator_monitor)
+        if built.visualizer is not None and record_html:
+            built.visualizer.StartRecording(False)
+        simulator.Initialize()
+        wall0 = time.perf_counter()
+        t_end = scenario.duration_s or (built.duration_s or 0.0)
+        if not t_end > 0:
+            raise ScenarioError(f"scenario {scenario.name}: duration 0 needs a recording")
+        chunk = 0.25
+        last_print = 0.0
+        while simulator.get_context().get_time() < t_end - 1e-9:
+            simulator.AdvanceTo(min(t_end, simulator.get_context().get_time() + chunk))
+            t_sim = simulator.get_context().get_time()
+            now = time.perf_counter()
+            if progress and now - last_print > 1.0:
+                last_print = now
+                _print_progress(t_sim, t_end, now - wall0, built, simulator)
+        t_sim = simulator.get_context().get_time()
+        summary["completed"] = True
+    except KeyboardInterrupt:
+        summary["reason"] = "interrupted (SIGINT)"
+    except Exception as e:  # a system threw: keep what was logged
+        summary["reason"] = f"{type(e).__name__}: {e}"
+        summary["traceback"] = traceback.format_exc()
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # let the log be written
+        try:
+            wall = time.perf_counter() - wall0
+            if simulator is not None:
+                t_sim = simulator.get_context().get_time()
+            summary["simulated_s"] = t_sim
+            summary["wall_s"] = wall
+            summary["realtime_factor"] = t_sim / wall if wall > 0 else None
+            behind = live_behind_real_time(scenario, summary["realtime_factor"])
+            if behind:
+                summary.setdefault("warnings", []).append(behind)
+                print(f"\nicub-teleop: warning: {behind}", file=sys.stderr, flush=True)
+            signals = {}
+            if built is not None and simulator is not None:
+                # the signals first: a summary that fails never costs the log
+                try:
+                    signals = collect_signals(built, simulator.get_context())
+                    atomic_write_npz(out_dir / "signals.npz", signals)
+                except Exception as e:
+                    summary["signals_error"] = f"{type(e).__name__}: {e}"
+                parts = (lambda: balance_summary(signals, scenario),
+                         lambda: teleop_run_summary(built, signals, scenario))
+                for part in parts if signals else ():
+                    try:
+                        summary.update(part())
+                    except Exception as e:  # never lose the log over a summary bug
+                        summary["summary_error"] = f"{type(e).__name__}: {e}"
+            atomic_write_json(out_dir / "summary.json", summary)
+            if built is not None and built.visualizer is not None and record_html:
+                try:
+                    built.visualizer.StopRecording()
+                    built.visualizer.PublishRecording()
+                    atomic_write_bytes(out_dir / "replay.html",
+                                       built.meshcat.StaticHtml().encode())
+                except Exception as e:
+                    summary["replay_error"] = f"{type(e).__name__}: {e}"
+                    atomic_write_json(out_dir / "summary.json", summary)
+            if built is not None and built.teleop is not None and scenario.log.plots:
+                try:
+                    make_plots(out_dir, signals, summary)
+                except Exception as e:
+                    summary["plot_error"] = f"{type(e).__name__}: {e}"
+                    atomic_write_json(out_dir / "summary.json", summary)
+        finally:
+            if built is not None:
+                built.close()
+            signal.signal(signal.SIGINT, previous_sigint)
+    return summary
+
+
+LIVE_BEHIND_RTF = 0.95  # a live run below this real-time factor gets a warning
+
+
+def live_behind_real_time(scenario: Scenario, realtime_factor: Optional[float]
+                          ) -> Optional[str]:
+    """A warning when a live run's simulation fell behind real time, else None.
+
+    The operator moves in real time; a simulation at a real-time factor r < 1
+    receives 1/r seconds of their motion per simulated second, so the robot is
+    asked to move 1/r times faster than they did and lags or cannot follow.
+    A replay is unaffected (it plays the recording in simulated time)."""
+    if not scenario.motion.is_live or realtime_factor is None:
+        return None
+    if not realtime_factor < LIVE_BEHIND_RTF:
+        return None
+    return (f"the live simulation ran at {realtime_factor:.2f}x real time: the operator's "
+            f"motion reached the robot {1.0 / max(realtime_factor, 1e-9):.1f}x faster in "
+            f"simulated time than it was made, and the robot lags it (--kinematic, or a "
+            f"faster machine, keeps up)")
+
+
+def _print_progress(t_sim, t_end, wall, built: BuiltDiagram, simulator) -> None:
+    rtf = t_sim / wall if wall > 0 else float("nan")
+    msg = f"\r  t = {t_sim:6.2f} / {t_end:.2f} s   realtime x{rtf:5.2f}"
+    try:
+        extra = progress_text(built, simulator.get_context())
+    except Exception:
+        extra = None
+    if extra:
+        msg += "   " + extra
+    print(msg, end="", file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------- CLI
+def cli_run(args) -> int:
+
+    scenario = load_scenario(args.scenario)
+    if args.duration is not None:
+        if not args.duration > 0:
+            raise UsageError("--duration must be > 0")
+        scenario.duration_s = args.duration
+    overrides = apply_cli_overrides(scenario, args)
+    meshcat = None
+    if args.meshcat:
+        meshcat = StartMeshcat()
+        print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    out_dir = Path(args.out) if args.out else None
+    summary = run_scenario(scenario, out_dir, meshcat=meshcat, progress=not args.quiet,
+                           **overrides)
+    if not args.quiet:
+        print(file=sys.stderr)
+    run_dir = Path(summary["run_dir"])
+    keys = ("completed", "fell", "zmp_inside_fraction", "max_foot_tilt_deg",
+            "max_foot_slip_m", "com_drift_m", "upper_body_rmse_deg", "realtime_factor")
+    print(f"run folder: {run_dir}")
+    for k in keys:
+        if k in summary:
+            v = summary[k]
+            print(f"  {k}: {v:.4g}" if isinstance(v, float) else f"  {k}: {v}")
+    for f in ("summary.json", "signals.npz", "replay.html"):
+        if (run_dir / f).exists():
+            print(f"  {f}: {run_dir / f}")
+    plots = sorted(p.name for p in run_dir.glob("*.png"))
+    if plots:
+        print(f"  plots: {', '.join(plots)}")
+    if meshcat is not None and sys.stdin.isatty():
+        input(f"Meshcat stays open at {meshcat.web_url()}; press Enter to quit. ")
+    if not summary["completed"]:
+        print(f"icub-teleop: run did not complete: {summary['reason']}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def apply_cli_overrides(scenario: Scenario, args) -> dict:
+    """Scenario changes from CLI flags beyond --duration (teleop flags are
+    handled by the teleop scenario sections when present)."""
+    hook = getattr(scenario, "apply_cli", None)
+    if hook is not None:
+        hook(args)
+    return {}

@@ -1,0 +1,210 @@
+"""RetargetingMapper: the human frame -> the references the controller tracks
+(paper §IV-A to §IV-C), as a Drake LeafSystem around retargeting.Retargeter
+and retargeting.ReferenceSmoother.
+
+Input ports
+- `human_frames` (abstract, tuple of HumanFrame): every sample the source
+  delivered since its previous latch, oldest first (MvnSource's port of the
+  same name). When connected, each one is checked and mapped in order, so
+  no sample escapes the checks and the per-reason counts are exact.
+- `human_frame` (abstract, HumanFrame or None): the latest sample only
+  (MvnSource's port of the same name); read when `human_frames` is not
+  connected. None (live, before the first sample) or a disconnected port:
+  the outputs hold.
+
+Output ports (all read the latched state; nothing is recomputed per Eval)
+- `q_desired` (32, robot.JOINT_NAMES order) [rad]: the retargeted joints
+  (eq. 2-3, clamped to the commanded range). Torso, neck and arms are for the
+  stack; the legs carry their retargeted values for logs and comparison only
+  (the stack retargets them through CoM and base); joints not mapped, or in
+  groups the config leaves out, stay at q_start_R.
+- `q_desired_rate` (32) [rad/s]: finite difference of q_desired over the
+  frames' time stamps (the controller's posture feed-forward).
+- `p_WCoM_desired` (2) [m]: CoM ground reference (eq. 4-7), inside the
+  robot's support polygon shrunk by the configured margin.
+- `base_ref` (4): root_link height [m] and roll, pitch, yaw [rad] in world
+  (Drake RollPitchYaw; yaw near pi at the start, kept continuous).
+- `contact_mode` (1): 0 double, 1 left, 2 right support.
+- `clamp_counts` (32): frames in which each joint was clamped.
+- `human_q` (66) [rad]: the last accepted frame's MVN joint angles
+  (22 joints x (x, y, z)), for logs.
+- `status` (3): [frames mapped, frames rejected, human start set (1/0)].
+- `rejections` (len(REJECTION_REASONS)): rejected frames per reason
+  (retargeting.REJECTION_REASONS order).
+- `input_status` (5): [smoother mode (0 track, 1 hold, 2 blend, 3 wait),
+  weight of the held references (1 holding, 1 -> 0 blending, 0 tracking),
+  time since the last good sample [s] (inf before one), interruptions,
+  blends].
+
+The four references (q_desired, q_desired_rate, p_WCoM_desired, base_ref)
+go through the ReferenceSmoother: between samples q_desired moves on at its
+rate (first-order hold); when no good sample came for the longer of
+`rate_hold_s` and `hold_after_frames` sample intervals, they hold (q_desired
+coasting to rest while its rate ramps to zero over `rate_decay_s`); when
+good samples return, or after rejected ones, they blend back in over
+`blend_s` (slower if the joint speed limits require). Nothing jumps. A live
+mapper (no human start given) also blends its first sample in and scales
+the rates by the measured stream-to-simulation clock ratio.
+
+The states (the Retargeter's RetargetingState and the SmootherState,
+abstract) are updated by a periodic unrestricted update every
+`config.period_s` (default 4 ms) and at initialization (and on
+ExecuteForcedEvents); unrestricted because they hold the human start and the
+contact detector's memory, not only numbers. A new frame is mapped once (a
+frame seen again is skipped), a bad one is rejected and counted with its
+reason, and the outputs hold the last good references.
+"""
+
+import math
+from typing import Optional
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
+
+from ..motion.model import HumanMotion
+from .retargeter import (
+    NUM_HUMAN_Q,
+    REJECTION_REASONS,
+    HumanStart,
+    JointMap,
+    ReferenceSmoother,
+    Retargeter,
+    RetargetingConfig,
+    RetargetingState,
+    RobotTargets,
+    SmootherState,
+)
+
+STATUS_FRAMES_MAPPED = 0
+STATUS_FRAMES_REJECTED = 1
+STATUS_STARTED = 2
+# input_status layout
+INPUT_MODE, INPUT_HELD_WEIGHT, INPUT_SINCE_GOOD_S, INPUT_HOLDS, INPUT_BLENDS = range(5)
+INPUT_STATUS_SIZE = 5
+
+
+class RetargetingMapper(LeafSystem):
+    """See the module docstring.
+
+    robot: RobotTargets (RobotTargets.from_plant(plant, icub, posture)): the
+      commanded range, q_start_R, root_link's start pose, the sole centres
+      and support polygon of the start posture.
+    config: RetargetingConfig.
+    human_start: the operator's start (HumanStart.from_motion(motion,
+      config.human_start) for a recording); None: the first frame received
+      (live streams have no calibration).
+    joint_map: a compiled JointMap (default: config.joint_map or
+      models/joint_map.yaml).
+    """
+
+    def __init__(self, robot: RobotTargets, config: Optional[RetargetingConfig] = None,
+                 human_start: Optional[HumanStart] = None,
+                 joint_map: Optional[JointMap] = None) -> None:
+        LeafSystem.__init__(self)
+        self.retargeter = Retargeter(robot, config, joint_map, human_start)
+        self.config = cfg = self.retargeter.config
+        live = human_start is None  # a stream: no calibration, its own clock
+        self.smoother = ReferenceSmoother(robot.q_lower, robot.q_upper, cfg.rate_decay_s,
+                                          cfg.blend_s, math.radians(cfg.checks.max_joint_step_deg),
+                                          clock_compensation=live, v_limit=robot.v_limit)
+        self._frame_port = self.DeclareAbstractInputPort("human_frame", AbstractValue.Make(None))
+        self._frames_port = self.DeclareAbstractInputPort("human_frames", AbstractValue.Make(()))
+        initial = self.retargeter.initial_state()
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
+        self._smoother_index = self.DeclareAbstractState(
+            AbstractValue.Make(self.smoother.initial_state(initial.output)))
+        n = len(robot.q_start)
+        ticket = {self.abstract_state_ticket(self._state_index)}
+        for name, size, calc in (
+                ("contact_mode", 1, lambda s: [float(s.output.contact_mode)]),
+                ("clamp_counts", n, lambda s: s.clamp_counts.astype(float)),
+                ("human_q", NUM_HUMAN_Q, lambda s: s.output.human_q),
+                ("status", 3, lambda s: [float(s.frames_mapped), float(s.frames_rejected),
+                                         0.0 if s.start is None else 1.0]),
+                ("rejections", len(REJECTION_REASONS), lambda s: s.rejections.astype(float))):
+            self.DeclareVectorOutputPort(name, size, self._reader(calc, self.state),
+                                         prerequisites_of_calc=ticket)
+        ticket = {self.abstract_state_ticket(self._smoother_index)}
+        for name, size, calc in (
+                ("q_desired", n, lambda m: m.refs.q_desired),
+                ("q_desired_rate", n, lambda m: m.refs.q_desired_rate),
+                ("p_WCoM_desired", 2, lambda m: m.refs.p_WCoM_desired),
+                ("base_ref", 4, lambda m: m.refs.base_ref)):
+            self.DeclareVectorOutputPort(name, size, self._reader(calc, self.smoother_state),
+                                         prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort(
+            "input_status", INPUT_STATUS_SIZE, self._calc_input_status,
+            prerequisites_of_calc={self.all_state_ticket()})
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._update)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(cfg.period_s, 0.0, self._update)
+        self.DeclareForcedUnrestrictedUpdateEvent(self._update)
+
+    @staticmethod
+    def for_motion(robot: RobotTargets, motion: Optional[HumanMotion],
+                   config: Optional[RetargetingConfig] = None,
+                   joint_map: Optional[JointMap] = None) -> "RetargetingMapper":
+        """A mapper for a recording (its start from config.human_start), or
+        for a live stream when motion is None."""
+        cfg = config or RetargetingConfig()
+        start = None if motion is None else HumanStart.from_motion(motion, cfg.human_start)
+        return RetargetingMapper(robot, cfg, start, joint_map)
+
+    def state(self, context: Context) -> RetargetingState:
+        """The latched RetargetingState (counters, last rejection reason...)."""
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def smoother_state(self, context: Context) -> SmootherState:
+        """The latched SmootherState (the references sent, hold/blend mode)."""
+        return context.get_abstract_state(self._smoother_index).get_value()
+
+    @staticmethod
+    def _reader(calc, read):
+        def output(context: Context, out: BasicVector) -> None:
+            out.SetFromVector(np.asarray(calc(read(context)), dtype=float))
+        return output
+
+    def _calc_input_status(self, context: Context, out: BasicVector) -> None:
+        s, m = self.state(context), self.smoother_state(context)
+        since = (context.get_time() - s.good_now) if math.isfinite(s.good_now) else math.inf
+        out.SetFromVector(np.array([float(m.mode), m.weight, since, float(m.holds),
+                                    float(m.blends)]))
+
+    def hold_after_s(self, state: RetargetingState) -> float:
+        """No good sample for this long [s]: the references hold."""
+        cfg = self.config
+        interval = state.frame_interval_s
+        return max(cfg.rate_hold_s,
+                   cfg.hold_after_frames * interval if math.isfinite(interval) else 0.0)
+
+    def _frames(self, context: Context) -> tuple:
+        if self._frames_port.HasValue(context):
+            frames = self._frames_port.Eval(context)
+            return tuple(frames) if isinstance(frames, (tuple, list)) else (frames,)
+        if self._frame_port.HasValue(context):
+            return (self._frame_port.Eval(context),)
+        return ()
+
+    def _update(self, context: Context, state: State) -> None:
+        now = context.get_time()
+        current = new = self.state(context)
+        resumed = False
+        for frame in self._frames(context):
+            before = new
+            new = self.retargeter.step(new, frame, now)
+            if new.frames_mapped != before.frames_mapped and before.rejected_since_good > 0:
+                resumed = True
+        if new is not current:
+            state.get_mutable_abstract_state(self._state_index).set_value(new)
+        t_good = new.good_now if math.isfinite(new.good_now) else -math.inf
+        frame_t = float(new.last_good.t) if new.last_good is not None else math.nan
+        smoothed = self.smoother.tick(self.smoother_state(context), now, new.output, t_good,
+                                      self.hold_after_s(new), resumed,
+                                      blend_first=self.retargeter.human_start is None,
+                                      frame_t=frame_t)
+        state.get_mutable_abstract_state(self._smoother_index).set_value(smoothed)
+
+
+__all__ = ["RetargetingMapper", "STATUS_FRAMES_MAPPED", "STATUS_FRAMES_REJECTED",
+           "STATUS_STARTED", "INPUT_MODE", "INPUT_HELD_WEIGHT", "INPUT_SINCE_GOOD_S",
+           "INPUT_HOLDS", "INPUT_BLENDS", "INPUT_STATUS_SIZE"]
