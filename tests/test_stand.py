@@ -5,7 +5,8 @@ import json
 import numpy as np
 
 from icub_teleop.app.run import run_scenario
-from icub_teleop.app.scenario import Push, load_scenario
+from icub_teleop.app.disturbance import Push
+from icub_teleop.app.scenario import load_scenario
 
 
 def _stand(tmp_path, duration=2.0, **changes):

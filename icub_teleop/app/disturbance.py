@@ -1,5 +1,7 @@
 """BasePush: external forces on the robot base over time windows (for
-push-recovery and fall tests)."""
+push-recovery and fall tests), configured by the scenario's `pushes:` list."""
+
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common.value import Value
@@ -7,7 +9,15 @@ from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce
 from pydrake.systems.framework import LeafSystem
 
-from .scenario import Push
+
+@dataclass
+class Push:
+    """An external force on the robot base (root_link) [N], over a time window [s]."""
+
+    start_s: float = 1.0
+    duration_s: float = 0.1
+    force_W: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # N, world
+    torque_W: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # N m
 
 
 class BasePush(LeafSystem):

@@ -28,6 +28,7 @@ from ..motion.load import load_motion
 from ..motion.model import HumanMotion
 from ..motion.source import MvnSourceConfig
 from ..motion.variants import apply_variant
+from .disturbance import Push
 from ..paths import diagrams_dir
 from ..retargeting.retargeter import RetargetingConfig
 from .meshcat_viz import TeleopVisualizerConfig
@@ -54,16 +55,6 @@ def _default_simulator_config() -> SimulatorConfig:
 def _default_visualization() -> VisualizationConfig:
     return VisualizationConfig(publish_period=1.0 / 32, publish_contacts=False,
                                publish_inertia=False, publish_proximity=False)
-
-
-@dataclass
-class Push:
-    """An external force on the robot base (root_link) [N], over a time window [s]."""
-
-    start_s: float = 1.0
-    duration_s: float = 0.1
-    force_W: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # N, world
-    torque_W: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # N m
 
 
 @dataclass
