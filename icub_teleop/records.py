@@ -12,7 +12,7 @@ def fast_replace(obj, **changes):
     """dataclasses.replace(obj, **changes) for a dataclass with only init
     fields and no __post_init__, InitVar or cached property: a copy of obj's
     attribute dict with the changes, without replace's call of the generated
-    __init__ with every field (~4x faster). Unknown names raise TypeError,
+    __init__ with every field (on a per-tick path). Unknown names raise TypeError,
     as replace does."""
     cls = type(obj)
     names = _FIELD_NAMES.get(cls)

@@ -229,7 +229,7 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
         builder.Connect(plant.get_contact_results_output_port(),
                         phases.GetInputPort("contact_results"))
 
-    # every delivered sample, so that each one is checked (issue 9)
+    # every delivered sample, so that each one is checked
     builder.Connect(source.GetOutputPort("human_frames"), mapper.GetInputPort("human_frames"))
     # support phases: mapper -> manager -> corrector, monitor (polygon feet), controller
     for name in ("contact_mode", "p_WCoM_desired", "q_desired"):

@@ -1,4 +1,4 @@
-"""Run-level robustness (issue 9): the safety figures of a teleoperation run
+"""Run-level robustness: the safety figures of a teleoperation run
 and the guard that stops a run whose controller cannot solve.
 
 - `SafetyConfig`: the scenario's `safety:` section.
@@ -15,8 +15,8 @@ and the guard that stops a run whose controller cannot solve.
   fails the run (completed: false, with the reason) when the controller has
   held its last safe command for `abort_after_held_s` without a break.
 
-The per-sample checks, the hold and the blend live in retargeting.py (the
-mapper); the hold of a failed QP in diff_ik_controller.py.
+The per-sample checks, the hold and the blend live in retargeting/ (the
+mapper); the hold of a failed QP in control/ (the controller).
 """
 
 import math

@@ -40,8 +40,7 @@ def _default_plant_config() -> MultibodyPlantConfig:
 
     Unsampled output ports: the contact results the monitor reads are those
     of the step about to be taken from the current state, and the SAP solve
-    they cache is reused by that step instead of being held in extra state
-    (the squat 0.97-1.00x the wall time in one-off in-process A/B runs)."""
+    they cache is reused by that step instead of being held in extra state."""
     return MultibodyPlantConfig(
         time_step=0.001, discrete_contact_approximation="sap",
         contact_model="point", penetration_allowance=0.001,
@@ -129,12 +128,12 @@ class Scenario:
     mvn_source: MvnSourceConfig = field(default_factory=MvnSourceConfig)
     retargeting: RetargetingConfig = field(default_factory=RetargetingConfig)
     zmp: ZmpCorrectorConfig = field(default_factory=ZmpCorrectorConfig)
-    # contact transitions to and from single support (issue 10)
+    # contact transitions to and from single support
     support_phase: SupportPhaseConfig = field(default_factory=SupportPhaseConfig)
     # default: models/controller.yaml (one source of truth for the stack)
     controller: DifferentialIkConfig = field(default_factory=load_controller_config)
     visualizer: TeleopVisualizerConfig = field(default_factory=TeleopVisualizerConfig)
-    # velocity-step limit of the summary, stop on a controller that cannot solve (issue 9)
+    # velocity-step limit of the summary, stop on a controller that cannot solve
     safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     def apply_cli(self, args) -> None:

@@ -93,7 +93,7 @@ def _scalar(a) -> bool:
 
 
 # One angle: the matrix from math.cos/sin (the same values as numpy's for
-# float64) as one np.array call, ~5x faster than the array code's.
+# float64) as one np.array call, without the array code's per-call overhead.
 
 def rot_x(a):
     """(..., 3, 3) rotation by a [rad] about x."""

@@ -1,4 +1,4 @@
-"""Fault injection (issue 9), reproducible from the command line.
+"""Fault injection, reproducible from the command line.
 
 A spec is a comma-separated list, e.g.
     "loss=0.1,dropout=0.5@3.0,reorder=0.05,duplicate=0.02,restart@4.0,seed=7"

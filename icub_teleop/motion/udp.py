@@ -11,9 +11,8 @@
   `samples_after`) decode what is queued, and a watchdog thread drains only
   when no reader came for `idle_drain_s`. A thread woken per datagram
   (~1000/s for an MVN stream: four messages per sample) takes the GIL from
-  the simulation that often, which cost it ~10 % of its speed (a one-off
-  A/B: the closed-loop squat beside a thread woken 1000 times a second);
-  the reader mode gives the simulation its core back. Arrival times are the kernel's
+  the simulation that often; the reader mode gives the simulation its core
+  back (docs/performance.md). Arrival times are the kernel's
   receive time stamps (SO_TIMESTAMPNS, Linux) where available, so a sample
   decoded later still has the age it had when it arrived.
 - `MvnSender`: sends a HumanMotion as an MVN network streamer would, at its

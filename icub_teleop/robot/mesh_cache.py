@@ -217,10 +217,10 @@ def lump_massless_links(urdf_text: str) -> tuple[str, list[str]]:
     skin frames, the soles): as bodies they made 60 bodies for 39 positions,
     and each step of the plant walked all of them. A massless, geometry-free
     welded body adds nothing to the dynamics, so the physics is the same
-    (tests/test_robot.py compares mass matrices, CoM and frame poses); in a
-    one-off in-process A/B the stand scenario took 0.91x the wall time, the
-    squat 0.93x (README, What was optimised). Frames keep their names: `plant.GetFrameByName("l_sole")` works
-    as before, and `.body()` is the foot."""
+    (tests/test_robot.py compares mass matrices, CoM and frame poses) and
+    each step walks fewer bodies (docs/performance.md). Frames keep their
+    names: `plant.GetFrameByName("l_sole")` works as before, and `.body()`
+    is the foot."""
     import xml.etree.ElementTree as ET
 
     root = ET.fromstring(urdf_text)
@@ -280,7 +280,7 @@ def prepared_urdf(robot: str = "iCubNancy01", *, link_collisions: bool = True,
     """The URDF of `robot` with OBJ meshes and repaired inertias, converting
     into the cache on the first call for this icub-models version.
     link_collisions=False drops the links' collision meshes (the feet get
-    their own contact points in robot.py); lump_massless=True makes the
+    their own contact points in robot/icub.py); lump_massless=True makes the
     massless geometry-free welded links Drake frames (lump_massless_links:
     for Drake only, other URDF readers do not know `<frame>`)."""
     src = source_urdf(robot)

@@ -1,6 +1,6 @@
 """The robot's start posture, computed with Drake's InverseKinematics.
 
-Requirements (issue 2): both soles flat on the ground, feet parallel at the
+Requirements: both soles flat on the ground, feet parallel at the
 robot's natural width (hip width: the soles straight under the hips), knees
 slightly bent, the CoM over the middle of the support polygon, arms in an
 N-pose like a human's (down by the sides), facing world +x.
