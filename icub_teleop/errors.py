@@ -17,7 +17,10 @@ ValueError keep working.
     │   ├── ControllerConfigError  the controller's config (models/controller.yaml)
     │   ├── StackSyntaxError     a stack expression that does not parse
     │   ├── JointMapError        a joint map (models/joint_map.yaml)
-    │   └── UnknownRobotError    a robot name icub-models does not have
+    │   ├── RobotConfigError     the robot's configuration (models/icub.yaml, a
+    │   │                        start posture) or a robot model file it reads
+    │   ├── UnknownRobotError    a robot name icub-models does not have
+    │   └── FaultSpecError       a fault-injection spec (--fault, motion.fault)
     ├── MotionDataError (ValueError)  human-motion data: a recording or a stream
     │   └── DatagramError        one malformed MVN network datagram (a live
     │                            receiver counts and drops it; never fatal)
@@ -26,8 +29,9 @@ ValueError keep working.
 
 __all__ = [
     "ConfigError", "ControllerConfigError", "DatagramError", "DegeneratePolygonError",
-    "IcubTeleopError", "JointMapError", "MotionDataError", "ScenarioError",
-    "StackSyntaxError", "UnknownRobotError", "UsageError",
+    "FaultSpecError", "IcubTeleopError", "JointMapError", "MotionDataError",
+    "RobotConfigError", "ScenarioError", "StackSyntaxError", "UnknownRobotError",
+    "UsageError",
 ]
 
 
@@ -60,8 +64,18 @@ class JointMapError(ConfigError):
     """A joint map names an unknown joint or axis, or a sign other than +-1."""
 
 
+class RobotConfigError(ConfigError):
+    """The robot's configuration (models/icub.yaml, a start posture) or a
+    robot model file that lacks what the package needs."""
+
+
 class UnknownRobotError(ConfigError):
     """A robot name that the installed icub-models does not have."""
+
+
+class FaultSpecError(ConfigError):
+    """A fault-injection spec (``--fault``, a scenario's motion.fault) that
+    does not parse, or a fault that the chosen input cannot take."""
 
 
 class MotionDataError(IcubTeleopError, ValueError):

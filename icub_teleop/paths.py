@@ -3,19 +3,22 @@
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 
 _REPO = Path(__file__).resolve().parent.parent
+_PACKAGE_DATA = Path(__file__).resolve().parent / "_data"
+
+
+def installed() -> bool:
+    """Whether the package runs from an installed wheel (it carries models/
+    and diagrams/ as package data, setup.py) rather than from a checkout."""
+    return _PACKAGE_DATA.is_dir()
 
 
 def _data_root() -> Path:
-    """The folder holding models/ and diagrams/: the source checkout when the
-    package runs from one (editable install), else the copy a wheel installs
-    under <prefix>/share/icub_teleop."""
-    if (_REPO / "models").is_dir():
-        return _REPO
-    return Path(sys.prefix) / "share" / "icub_teleop"
+    """The folder holding models/ and diagrams/: the wheel's package data
+    (icub_teleop/_data) when installed, else the source checkout."""
+    return _PACKAGE_DATA if installed() else _REPO
 
 
 def models_dir() -> Path:
@@ -27,11 +30,9 @@ def diagrams_dir() -> Path:
 
 
 def logs_dir() -> Path:
-    """Default parent of run folders: ./logs of the checkout, or of the
-    current directory when installed from a wheel."""
-    if (_REPO / "logs").is_dir():
-        return _REPO / "logs"
-    return Path.cwd() / "logs"
+    """Default parent of run folders: ./logs of the current directory when
+    installed from a wheel, else logs/ of the checkout."""
+    return Path.cwd() / "logs" if installed() else _REPO / "logs"
 
 
 def cache_dir() -> Path:

@@ -1,7 +1,10 @@
 """The `icub-teleop` command line (DESIGN.md §6: keep these names).
 
 Each subcommand's work lives in its module; this file only parses arguments
-and turns user errors into one clear line and a non-zero exit code.
+and turns the package's own errors (`IcubTeleopError`: about the user's
+input) into one line ``icub-teleop: error: ...`` and exit code 2, as
+argparse does for a usage error. Any other exception is a bug: it keeps its
+traceback. ICUB_TELEOP_DEBUG=1 re-raises the package's errors too.
 """
 
 from __future__ import annotations
@@ -11,13 +14,54 @@ import importlib
 import logging
 import os
 import sys
+from importlib import metadata
 from pathlib import Path
 
-from ..errors import MotionDataError, UsageError
+import yaml
+
+from ..errors import IcubTeleopError, UsageError
+from ..paths import diagrams_dir
+
+EXIT_USAGE = 2  # bad input or usage (argparse's code too)
+EXIT_SIGINT = 130  # 128 + SIGINT
+
+
+def package_version() -> str:
+    """The installed distribution's version ("unknown" when not installed)."""
+    try:
+        return metadata.version("icub_teleop")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def scenario_descriptions() -> list[tuple[str, str]]:
+    """(name, the first line of its description) of every scenario in
+    diagrams/, read as plain YAML (no Drake import: `--help` stays quick)."""
+    out = []
+    for path in sorted(diagrams_dir().glob("*.yaml")):
+        try:
+            doc = yaml.safe_load(path.read_text()) or {}
+            text = str(doc.get("description", "") or "") if isinstance(doc, dict) else ""
+        except (OSError, yaml.YAMLError):
+            text = "(unreadable)"
+        out.append((path.stem, text.strip().splitlines()[0] if text.strip() else ""))
+    return out
+
+
+def _scenarios_epilog() -> str:
+    rows = scenario_descriptions()
+    if not rows:
+        return f"no scenarios found in {diagrams_dir()}"
+    width = max(len(name) for name, _ in rows)
+    lines = [f"scenarios (in {diagrams_dir()}):"]
+    lines += [f"  {name:<{width}}  {text}" for name, text in rows]
+    return "\n".join(lines)
 
 
 def _add_run(sub):
-    p = sub.add_parser("run", help="run a scenario (simulation or kinematic)")
+    p = sub.add_parser("run", help="run a scenario (simulation or kinematic)",
+                       epilog=_scenarios_epilog(),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="a scenario name in diagrams/ or a YAML path")
     p.add_argument("--input", dest="input", default=None,
                    help="motion source: .mvnx, .bvh, a YARP-dump folder, "
@@ -66,7 +110,8 @@ def _add_synth(sub):
 def _add_diagram(sub):
     p = sub.add_parser("diagram", help="render the teleoperation diagram to diagrams/teleop.svg")
     p.add_argument("--scenario", default="squat")
-    p.add_argument("--out", default=None, help="output .svg (default diagrams/teleop.svg)")
+    p.add_argument("--out", default=None, help="output .svg (default diagrams/teleop.svg of the checkout, "
+                        "./teleop.svg when installed)")
     p.set_defaults(func="icub_teleop.app.diagrams:cli_diagram")
 
 
@@ -110,6 +155,8 @@ def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="icub-teleop",
         description="Whole-body retargeting of Xsens MVN motion onto iCub (Drake).")
+    parser.add_argument("--version", action="version",
+                        version=f"icub-teleop {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (_add_run, _add_stream, _add_synth, _add_diagram, _add_plot, _add_compare,
                 _add_bench):
@@ -122,6 +169,11 @@ def _resolve(spec: str):
     return getattr(importlib.import_module(module), func)
 
 
+def error_line(e: BaseException) -> str:
+    """The one line the command prints for one of the package's errors."""
+    return "icub-teleop: error: " + " ".join(str(e).split())
+
+
 def main(argv=None) -> int:
     args = make_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
@@ -129,12 +181,12 @@ def main(argv=None) -> int:
         rc = _resolve(args.func)(args)
     except KeyboardInterrupt:
         print("icub-teleop: interrupted", file=sys.stderr)
-        return 130
-    except (UsageError, MotionDataError, FileNotFoundError, ValueError) as e:
+        return EXIT_SIGINT
+    except IcubTeleopError as e:
         if os.environ.get("ICUB_TELEOP_DEBUG"):
             raise
-        print(f"icub-teleop: error: {e}", file=sys.stderr)
-        return 2
+        print(error_line(e), file=sys.stderr)
+        return EXIT_USAGE
     return int(rc or 0)
 
 

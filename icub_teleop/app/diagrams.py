@@ -47,7 +47,7 @@ from ..motion.edit import shift_motion
 from ..motion.faults import apply_replay_faults
 from ..motion.model import HumanMotion
 from ..motion.source import MvnSource
-from ..paths import diagrams_dir
+from ..paths import diagrams_dir, installed
 from ..retargeting.mapper import RetargetingMapper
 from ..retargeting.retargeter import RobotTargets
 from ..robot.icub import load_robot_config
@@ -170,8 +170,12 @@ def MakeStandDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> B
     return BuiltDiagram(diagram, station, loggers, monitor, viz, meshcat)
 
 
-def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> BuiltDiagram:
-    """The teleoperation diagram of `scenario` (see the module docstring)."""
+def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None, *,
+                      motion: Optional[HumanMotion] = None) -> BuiltDiagram:
+    """The teleoperation diagram of `scenario` (see the module docstring).
+
+    motion: the recording `load_scenario_motion(scenario)` returns, when the
+    caller has loaded it already (None: loaded here)."""
     robot_cfg = load_robot_config(robot=scenario.robot)
     builder = DiagramBuilder()
     if scenario.kinematic:
@@ -182,7 +186,8 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
     plant, icub = station.plant, station.icub
 
     # ---- source
-    motion = load_scenario_motion(scenario)
+    if motion is None:
+        motion = load_scenario_motion(scenario)
     src_cfg = scenario.mvn_source
     if scenario.motion.is_live:
         host, port = scenario.motion.live_address()
@@ -321,11 +326,13 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> 
         closers=[source.close])
 
 
-def MakeDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None) -> BuiltDiagram:
-    """The diagram of `scenario`'s mode: stand or teleop."""
+def MakeDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None, *,
+                motion: Optional[HumanMotion] = None) -> BuiltDiagram:
+    """The diagram of `scenario`'s mode: stand or teleop (`motion`: the
+    recording already loaded, as MakeTeleopDiagram takes it)."""
     if scenario.mode == "stand":
         return MakeStandDiagram(scenario, meshcat)
-    return MakeTeleopDiagram(scenario, meshcat)
+    return MakeTeleopDiagram(scenario, meshcat, motion=motion)
 
 
 # ---------------------------------------------------------------- CLI
@@ -335,7 +342,8 @@ def cli_diagram(args) -> int:
     scenario.log.replay_html = False
     built = MakeTeleopDiagram(scenario)
     dot = built.diagram.GetGraphvizString(max_depth=1)
-    out = Path(args.out) if args.out else diagrams_dir() / "teleop.svg"
+    default = Path.cwd() if installed() else diagrams_dir()  # never into site-packages
+    out = Path(args.out) if args.out else default / "teleop.svg"
     (graph,) = pydot.graph_from_dot_data(dot)
     out.write_bytes(graph.create_svg())
     print(f"wrote {out}")

@@ -573,7 +573,7 @@ def replay_html(result: dict[str, np.ndarray], scenario: Scenario) -> Optional[s
 
 
 def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[bool] = None,
-                  progress: bool = True) -> dict:
+                  progress: bool = True, motion: Optional[HumanMotion] = None) -> dict:
     """`icub-teleop run ... --kinematic`: retarget the scenario's recording
     with retarget_kinematic at its own sample rate and write the run folder
     (scenario.yaml with the periods used, summary.json, signals.npz with the
@@ -583,7 +583,8 @@ def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[boo
     Returns None, having written only scenario.yaml, when the recording
     leaves double support and the controller has single-support stacks:
     the fast path runs the double-support stack only, and the caller runs
-    the kinematic diagram (run.run_scenario does)."""
+    the kinematic diagram (run.run_scenario does). motion: the recording
+    load_scenario_motion(scenario) returns, when already loaded."""
     out_dir = Path(out_dir) if out_dir else default_run_dir(scenario.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     record_html = scenario.log.replay_html if record_html is None else record_html
@@ -593,7 +594,8 @@ def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[boo
     atomic_write_bytes(out_dir / "scenario.yaml",  # replaced by the one run, below
                        yaml_dump_typed(scenario).encode())
     try:
-        motion = load_scenario_motion(scenario)
+        if motion is None:
+            motion = load_scenario_motion(scenario)
         if motion is None:
             raise ScenarioError(f"scenario {scenario.name}: the kinematic fast path replays a "
                              "recording; a live stream runs the diagram")

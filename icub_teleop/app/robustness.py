@@ -26,6 +26,7 @@ from typing import Callable, Optional
 import numpy as np
 from pydrake.systems.framework import EventStatus
 
+from ..errors import ConfigError
 from ..retargeting.mapper import INPUT_BLENDS, INPUT_HELD_WEIGHT, INPUT_HOLDS, INPUT_MODE
 from ..retargeting.retargeter import BLEND, HOLD, REJECTION_REASONS, SMOOTHER_MODE_NAMES
 
@@ -49,10 +50,10 @@ class SafetyConfig:
 
     def validate(self) -> None:
         if not (math.isfinite(self.max_velocity_step_rad_s) and self.max_velocity_step_rad_s > 0):
-            raise ValueError(f"safety.max_velocity_step_rad_s must be > 0, got"
+            raise ConfigError(f"safety.max_velocity_step_rad_s must be > 0, got"
                              f" {self.max_velocity_step_rad_s}")
         if not (math.isfinite(self.abort_after_held_s) and self.abort_after_held_s >= 0):
-            raise ValueError(f"safety.abort_after_held_s must be >= 0, got"
+            raise ConfigError(f"safety.abort_after_held_s must be >= 0, got"
                              f" {self.abort_after_held_s}")
 
 

@@ -15,6 +15,7 @@ A kinematic replay with nothing to watch live runs the kinematic fast path
 (kinematic.run_kinematic) instead of a Simulator.
 """
 
+import functools
 import signal
 import sys
 import time
@@ -28,15 +29,18 @@ from pydrake.geometry import Meshcat, StartMeshcat
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
 from ..errors import ScenarioError, UsageError
+from ..motion.faults import FaultSpec, check_replay_spec
+from ..motion.model import HumanMotion
 from .diagrams import BuiltDiagram, MakeDiagram, MakeTeleopDiagram
 from .kinematic import run_kinematic
 from .meshcat_viz import offline_meshcat
 from .plots import make_plots
 from .run_folder import atomic_write_bytes, atomic_write_json, atomic_write_npz, default_run_dir
-from .scenario import Scenario, load_scenario
+from .scenario import Scenario, load_scenario, load_scenario_motion
 from .summary import balance_summary, progress_text, teleop_run_summary
 
-__all__ = ["LIVE_BEHIND_RTF", "collect_signals", "live_behind_real_time", "run_scenario"]
+__all__ = ["LIVE_BEHIND_RTF", "check_input", "collect_signals", "live_behind_real_time",
+           "run_scenario"]
 
 Builder = Callable[[Scenario, Optional[Meshcat]], BuiltDiagram]
 
@@ -60,7 +64,8 @@ def _uses_fast_path(scenario: Scenario, meshcat: Optional[Meshcat]) -> bool:
 
 def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
                  meshcat: Optional[Meshcat] = None, record_html: Optional[bool] = None,
-                 progress: bool = True, build: Optional[Builder] = None) -> dict:
+                 progress: bool = True, build: Optional[Builder] = None,
+                 motion: Optional[HumanMotion] = None) -> dict:
     """Build, simulate for scenario.duration_s and write the run folder.
     Returns the summary (also written to summary.json).
 
@@ -68,16 +73,19 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
     kinematic replay without meshcat runs the kinematic fast path, unless the
     recording leaves double support with single-support stacks configured
     (the fast path runs the double-support stack only): then the kinematic
-    diagram."""
+    diagram. motion: the scenario's recording when already loaded
+    (check_input), handed to the default builders."""
     if build is None and _uses_fast_path(scenario, meshcat):
-        summary = run_kinematic(scenario, out_dir, record_html=record_html, progress=progress)
+        summary = run_kinematic(scenario, out_dir, record_html=record_html, progress=progress,
+                                motion=motion)
         if summary is not None:
             return summary
         if progress:
             print("  the recording leaves double support: running the kinematic diagram",
                   file=sys.stderr, flush=True)
-        build = MakeTeleopDiagram
-    build = build or MakeDiagram
+        build = functools.partial(MakeTeleopDiagram, motion=motion)
+    elif build is None:
+        build = functools.partial(MakeDiagram, motion=motion)
     out_dir = Path(out_dir) if out_dir else default_run_dir(scenario.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out_dir / "scenario.yaml", yaml_dump_typed(scenario).encode())
@@ -204,15 +212,32 @@ def _print_progress(t_sim, t_end, wall, built: BuiltDiagram, simulator) -> None:
     print(msg, end="", file=sys.stderr, flush=True)
 
 
+def check_input(scenario: Scenario) -> Optional[HumanMotion]:
+    """What a run reads, checked before anything is built, so that bad input
+    fails in a moment with its own error: a live source's address, the fault
+    spec, and the recording, loaded (windowed and varied as the scenario
+    says). Returns the recording (None: live, or a scenario without one)."""
+    if scenario.mode != "teleop":
+        return None
+    if scenario.motion.is_live:
+        scenario.motion.live_address()
+        return None
+    if scenario.motion.fault:
+        check_replay_spec(FaultSpec.parse(scenario.motion.fault))
+    return load_scenario_motion(scenario)
+
+
 # ---------------------------------------------------------------- CLI
 def cli_run(args) -> int:
-
+    """`icub-teleop run`: the scenario, its flags and its input are checked
+    (check_input) before the plant is built."""
     scenario = load_scenario(args.scenario)
     if args.duration is not None:
         if not args.duration > 0:
             raise UsageError("--duration must be > 0")
         scenario.duration_s = args.duration
     overrides = apply_cli_overrides(scenario, args)
+    overrides["motion"] = check_input(scenario)
     meshcat = None
     if args.meshcat:
         meshcat = StartMeshcat()

@@ -60,6 +60,7 @@ from typing import Optional, Union
 
 import numpy as np
 
+from ..errors import FaultSpecError
 from .model import HumanFrame, HumanMotion
 from .protocol import HEADER_SIZE, JOINT_ANGLES, POSE_QUATERNION
 
@@ -119,49 +120,49 @@ class FaultSpec:
                 try:
                     x = float(s)
                 except (TypeError, ValueError):
-                    raise ValueError(f"fault spec {text!r}: {what!r} needs a number") from None
+                    raise FaultSpecError(f"fault spec {text!r}: {what!r} needs a number") from None
                 if not math.isfinite(x):
-                    raise ValueError(f"fault spec {text!r}: {what!r} is not finite")
+                    raise FaultSpecError(f"fault spec {text!r}: {what!r} is not finite")
                 return x
 
             if key in _PROBABILITIES:
                 p = number(value)
                 if not 0.0 <= p <= 1.0 or at is not None:
-                    raise ValueError(f"fault spec {text!r}: {entry!r} must be"
+                    raise FaultSpecError(f"fault spec {text!r}: {entry!r} must be"
                                      f" {key}=P with P in [0, 1]")
                 values[key] = p
             elif key == "dropout":
                 if at is None:
-                    raise ValueError(f"fault spec {text!r}: {entry!r} must be"
+                    raise FaultSpecError(f"fault spec {text!r}: {entry!r} must be"
                                      f" dropout=DURATION@TIME")
                 d, t0 = number(value), number(at)
                 if d <= 0 or t0 < 0:
-                    raise ValueError(f"fault spec {text!r}: {entry!r} needs a positive"
+                    raise FaultSpecError(f"fault spec {text!r}: {entry!r} needs a positive"
                                      f" duration and a time >= 0")
                 dropouts.append((t0, d))
             elif key == "restart":
                 if at is None or value:
-                    raise ValueError(f"fault spec {text!r}: {entry!r} must be restart@TIME")
+                    raise FaultSpecError(f"fault spec {text!r}: {entry!r} must be restart@TIME")
                 t0 = number(at)
                 if t0 < 0:
-                    raise ValueError(f"fault spec {text!r}: {entry!r} needs a time >= 0")
+                    raise FaultSpecError(f"fault spec {text!r}: {entry!r} needs a time >= 0")
                 restarts.append(t0)
             elif key in _INTEGERS:
                 x = number(value)
                 if x != int(x) or x < _INTEGERS[key] or at is not None:
-                    raise ValueError(f"fault spec {text!r}: {entry!r} needs an integer"
+                    raise FaultSpecError(f"fault spec {text!r}: {entry!r} needs an integer"
                                      f" >= {_INTEGERS[key]}")
                 values[key] = int(x)
             elif key in ("jump_deg", "far_m"):
                 x = number(value)
                 if x <= 0 or at is not None:
-                    raise ValueError(f"fault spec {text!r}: {entry!r} must be {key}=X, X > 0")
+                    raise FaultSpecError(f"fault spec {text!r}: {entry!r} must be {key}=X, X > 0")
                 values[key] = x
             else:
-                raise ValueError(f"fault spec {text!r}: unknown fault {key!r}"
+                raise FaultSpecError(f"fault spec {text!r}: unknown fault {key!r}"
                                  f" (known: {', '.join(known)})")
         if sum(values.get(k, 0.0) for k in DATA_FAULTS) > 1.0 + 1e-12:
-            raise ValueError(f"fault spec {text!r}: the data fault probabilities"
+            raise FaultSpecError(f"fault spec {text!r}: the data fault probabilities"
                              f" ({', '.join(DATA_FAULTS)}) must sum to at most 1")
         return cls(dropouts=tuple(sorted(dropouts)), restarts=tuple(sorted(restarts)),
                    **values)
@@ -422,16 +423,22 @@ class ReplayFaultPlan:
         return n
 
 
+def check_replay_spec(spec: FaultSpec) -> None:
+    """Raises FaultSpecError when `spec` holds network (datagram) faults,
+    which only a stream can take."""
+    bad = [k for k in STREAM_ONLY if getattr(spec, k) > 0]
+    if bad:
+        raise FaultSpecError(f"fault spec {spec.describe()!r}: {', '.join(bad)} are network"
+                             f" (datagram) faults; inject them into a stream with"
+                             f" `icub-teleop stream --fault` and run with --input udp://...")
+
+
 def plan_replay_faults(motion: HumanMotion, spec: FaultSpec, t_start: float = 0.0
                        ) -> ReplayFaultPlan:
     """Decide the faults of each sample of `motion`; times of the spec count
     from the first sample plus t_start [s] (a lead-in is never faulted; the
     first sample is always delivered clean)."""
-    bad = [k for k in STREAM_ONLY if getattr(spec, k) > 0]
-    if bad:
-        raise ValueError(f"fault spec {spec.describe()!r}: {', '.join(bad)} are network"
-                         f" (datagram) faults; inject them into a stream with"
-                         f" `icub-teleop stream --fault` and run with --input udp://...")
+    check_replay_spec(spec)
     rng = np.random.default_rng(spec.seed)
     n = motion.num_samples
     s = np.asarray(motion.t, dtype=float) - float(motion.t[0]) - float(t_start)

@@ -44,7 +44,7 @@ from typing import Iterable, Optional, Union
 
 import numpy as np
 
-from ..errors import DatagramError
+from ..errors import ConfigError, DatagramError, MotionDataError
 from .model import JOINT_SEGMENTS, NUM_JOINTS, NUM_SEGMENTS, SEGMENT_INDEX, HumanFrame
 
 DEFAULT_PORT = 9763
@@ -420,7 +420,7 @@ def encode_sample(frame: HumanFrame, sample_counter: int, *, character_id: int =
         if np.shape(a) != s:
             raise ValueError(f"frame field of shape {np.shape(a)}, expected {s}")
     if not frame.is_finite():
-        raise ValueError(f"frame {frame.index} has non-finite values; not sent")
+        raise MotionDataError(f"frame {frame.index} has non-finite values; not sent")
     types = list(dict.fromkeys(message_types))
     if TIME_CODE in types:
         types.remove(TIME_CODE)
@@ -815,7 +815,7 @@ class SampleAssembler:
         self.required = frozenset(required_types)
         if not self.required or not self.required <= {POSE_QUATERNION, JOINT_ANGLES,
                                                       CENTER_OF_MASS, TIME_CODE}:
-            raise ValueError(f"required types must be a non-empty subset of"
+            raise ConfigError(f"required types must be a non-empty subset of"
                              f" 02, 20, 24, 25, got {sorted(self.required)}")
         self.character_id_filter = character_id
         self.max_pending = max(1, max_pending)

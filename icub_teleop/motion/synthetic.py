@@ -65,6 +65,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
+from ..errors import MotionDataError
 from ..geometry.rotations import quat_about_axis, quat_from_rpy, quat_multiply, quat_to_matrix
 from .joint_angles import CHILD_INDEX, JOINT_ANGLE_SIGNS, PARENT_INDEX, angles_from_joint_rotation
 from .model import (
@@ -303,9 +304,9 @@ class Skeleton:
 
     def __init__(self, height: float = 1.75, mass: float = 75.0):
         if not (np.isfinite(height) and 0.5 <= height <= 2.5):
-            raise ValueError(f"body height must be in [0.5, 2.5] m, got {height}")
+            raise MotionDataError(f"body height must be in [0.5, 2.5] m, got {height}")
         if not (np.isfinite(mass) and mass > 0):
-            raise ValueError(f"body mass must be positive, got {mass}")
+            raise MotionDataError(f"body mass must be positive, got {mass}")
         self.height = float(height)
         self.mass = float(mass)
         H = self.height
@@ -829,9 +830,9 @@ def make_motion(name: str, height: float = 1.75, rate_hz: float = 240.0,
     and `mass` [kg], sampled at `rate_hz` [Hz], starting and ending in N-pose
     (fall_back: caught and helped back up), ground at z = 0."""
     if name not in _PLANS:
-        raise ValueError(f"unknown synthetic motion {name!r}; valid: {', '.join(MOTIONS)}")
+        raise MotionDataError(f"unknown synthetic motion {name!r}; valid: {', '.join(MOTIONS)}")
     if not (np.isfinite(rate_hz) and rate_hz > 0):
-        raise ValueError(f"sample rate must be positive, got {rate_hz} Hz")
+        raise MotionDataError(f"sample rate must be positive, got {rate_hz} Hz")
     skel = Skeleton(height, mass)
     plan = _PLANS[name]()
     t, ja, p_WS, q_WS = _realise(skel, plan, float(rate_hz))

@@ -36,6 +36,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Callable, Iterable, Optional, Protocol
 
+from ..errors import ConfigError, UsageError
 from .faults import FaultSpec, StreamFaultInjector
 from .load import load_motion
 from .model import HumanFrame, HumanMotion
@@ -131,7 +132,7 @@ class MvnReceiver:
                  receive_buffer_bytes: int = 4 * 1024 * 1024, recent: int = 1024,
                  drain: str = "thread", idle_drain_s: float = 0.02):
         if drain not in DRAIN_MODES:
-            raise ValueError(f"drain must be one of {DRAIN_MODES}, got {drain!r}")
+            raise ConfigError(f"drain must be one of {DRAIN_MODES}, got {drain!r}")
         self.drain = drain
         self.idle_drain_s = float(idle_drain_s)
         self._drain_lock = threading.Lock()  # one drainer at a time, in order
@@ -382,9 +383,9 @@ class MvnSender:
                  max_payload: int = DEFAULT_MAX_PAYLOAD,
                  hook: Optional[DatagramHook] = None):
         if not 0 < port < 65536:
-            raise ValueError(f"destination port must be 1..65535, got {port}")
+            raise ConfigError(f"destination port must be 1..65535, got {port}")
         if not 0 <= character_id <= 255:
-            raise ValueError(f"character ID must be 0..255, got {character_id}")
+            raise ConfigError(f"character ID must be 0..255, got {character_id}")
         self.address = (host, port)
         self.character_id = character_id
         self.message_types = tuple(message_types)
@@ -455,7 +456,7 @@ class MvnSender:
         called after each sample is sent (latency measurements).
         """
         if not (speed > 0 and speed < float("inf")):
-            raise ValueError(f"speed must be a positive number, got {speed}")
+            raise ConfigError(f"speed must be a positive number, got {speed}")
         stop = stop if stop is not None else threading.Event()
         t = motion.t - motion.t[0]
         period = motion.duration + 1.0 / motion.rate_hz
@@ -496,7 +497,7 @@ def cli_stream(args) -> int:
     [--character-id]`: one status line at start, a summary at the end;
     Ctrl-C ends the stream cleanly."""
     if not args.speed > 0:
-        raise ValueError(f"--speed must be positive, got {args.speed}")
+        raise UsageError(f"--speed must be positive, got {args.speed}")
     spec = FaultSpec.parse(args.fault) if args.fault else FaultSpec()
     motion = load_motion(args.src)
     injector = None if spec.is_empty() else StreamFaultInjector(spec)

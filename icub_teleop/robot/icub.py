@@ -51,6 +51,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex, PdControllerGains
 
+from ..errors import RobotConfigError
 from ..paths import models_dir
 from .mesh_cache import prepared_urdf, robot_names, source_urdf
 
@@ -140,17 +141,20 @@ def load_robot_config(path: Optional[Path | str] = None, robot: Optional[str] = 
                       ) -> RobotConfig:
     """Read models/icub.yaml (or `path`); `robot` overrides its robot name."""
     path = Path(path) if path else models_dir() / "icub.yaml"
-    cfg = yaml_load_typed(schema=RobotConfig, filename=str(path))
+    try:
+        cfg = yaml_load_typed(schema=RobotConfig, filename=str(path))
+    except Exception as e:  # yaml_load_typed raises several kinds
+        raise RobotConfigError(f"{path}: {type(e).__name__}: {e}") from None
     if robot is not None:
         cfg = dataclasses.replace(cfg, robot=robot)
     missing = [j for j in JOINT_NAMES if config_key(j) not in cfg.joints]
     if missing:
-        raise ValueError(f"{path}: no configuration for joints {missing}")
+        raise RobotConfigError(f"{path}: no configuration for joints {missing}")
     for key, jc in cfg.joints.items():
         if len(jc.limits_deg) != 2 or jc.limits_deg[0] >= jc.limits_deg[1]:
-            raise ValueError(f"{path}: joints.{key}.limits_deg must be [lower, upper]")
+            raise RobotConfigError(f"{path}: joints.{key}.limits_deg must be [lower, upper]")
         if jc.velocity_limit_deg_s <= 0 or jc.kp < 0 or jc.kd < 0:
-            raise ValueError(f"{path}: joints.{key}: velocity limit must be > 0, gains >= 0")
+            raise RobotConfigError(f"{path}: joints.{key}: velocity limit must be > 0, gains >= 0")
     return cfg
 
 
@@ -222,7 +226,7 @@ def commanded_limits(cfg: RobotConfig, plant: MultibodyPlant,
         lo.append(max(a, pl))
         hi.append(min(b, pu))
         if lo[-1] >= hi[-1]:
-            raise ValueError(f"joint {name}: commanded range {jc.limits_deg} deg does not "
+            raise RobotConfigError(f"joint {name}: commanded range {jc.limits_deg} deg does not "
                              f"overlap the plant's [{np.degrees(pl):.1f}, {np.degrees(pu):.1f}]")
     return np.array(lo), np.array(hi)
 
@@ -338,7 +342,7 @@ def _urdf_efforts(urdf: Path) -> dict[str, float]:
             efforts[j.get("name")] = float(lim.get("effort", "inf"))
     missing = [n for n in JOINT_NAMES if n not in efforts]
     if missing:
-        raise ValueError(f"{urdf}: no revolute joints named {missing}")
+        raise RobotConfigError(f"{urdf}: no revolute joints named {missing}")
     return efforts
 
 

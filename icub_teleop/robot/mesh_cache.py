@@ -22,7 +22,7 @@ from pathlib import Path
 
 import icub_models
 
-from ..errors import UnknownRobotError
+from ..errors import RobotConfigError, UnknownRobotError
 from ..paths import cache_dir
 
 log = logging.getLogger(__name__)
@@ -83,7 +83,7 @@ def _convert_mesh(src: Path, dst: Path) -> None:
 
     mesh = trimesh.load(str(src), force="mesh")
     if mesh.is_empty:
-        raise ValueError(f"{src}: mesh has no triangles")
+        raise RobotConfigError(f"{src}: mesh has no triangles")
     dst.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=".tmp-", suffix=".obj")
     os.close(fd)

@@ -24,6 +24,7 @@ from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.solvers import Solve
 
+from ..errors import RobotConfigError
 from ..paths import models_dir
 from .icub import (
     JOINT_NAMES,
@@ -70,13 +71,13 @@ def posture_path(robot: str) -> Path:
 def load_start_posture(robot: str = "iCubNancy01") -> StartPosture:
     path = posture_path(robot)
     if not path.is_file():
-        raise FileNotFoundError(
+        raise RobotConfigError(
             f"no start posture for {robot} at {path}; make it with "
             f"`python -m icub_teleop.robot.start_posture --robot {robot}`")
     sp = yaml_load_typed(schema=StartPosture, filename=str(path))
     missing = [n for n in JOINT_NAMES if n not in sp.joints_deg]
     if missing:
-        raise ValueError(f"{path}: missing joints {missing}")
+        raise RobotConfigError(f"{path}: missing joints {missing}")
     return sp
 
 
