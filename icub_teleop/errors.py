@@ -15,6 +15,7 @@ ValueError keep working.
     ├── ConfigError (ValueError) a configuration file or value
     │   ├── ScenarioError        a scenario: unknown name, bad YAML, bad value
     │   ├── ControllerConfigError  the controller's config (models/controller.yaml)
+    │   ├── BalanceConfigError   the ZMP corrector's or the support phases' config
     │   ├── StackSyntaxError     a stack expression that does not parse
     │   ├── JointMapError        a joint map (models/joint_map.yaml)
     │   ├── RobotConfigError     the robot's configuration (models/icub.yaml, a
@@ -28,6 +29,7 @@ ValueError keep working.
 """
 
 __all__ = [
+    "BalanceConfigError",
     "ConfigError", "ControllerConfigError", "DatagramError", "DegeneratePolygonError",
     "FaultSpecError", "IcubTeleopError", "JointMapError", "MotionDataError",
     "RobotConfigError", "ScenarioError", "StackSyntaxError", "UnknownRobotError",
@@ -54,6 +56,11 @@ class ScenarioError(ConfigError):
 
 class ControllerConfigError(ConfigError):
     """The controller's configuration (stack, tasks, gains, solver)."""
+
+
+class BalanceConfigError(ConfigError):
+    """The ZMP corrector's or the support phases' configuration (the
+    scenario's `zmp:` and `support_phase:`): the message names the field."""
 
 
 class StackSyntaxError(ConfigError):

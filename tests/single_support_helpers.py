@@ -8,7 +8,7 @@ import numpy as np
 from icub_teleop.app.run import run_scenario
 from icub_teleop.app.scenario import load_scenario
 from icub_teleop.balance.monitor import SLICES as BAL
-from icub_teleop.balance.support_phase import LOG, Phase
+from icub_teleop.balance.support_planner import LOG, Phase
 
 SWING_CORNERS = {"left": slice(4, 8), "right": slice(0, 4)}  # contact_mask of the swing sole
 

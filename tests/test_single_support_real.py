@@ -7,7 +7,7 @@ import pytest
 from single_support_helpers import check_single_support, run
 
 from icub_teleop.balance.monitor import SLICES as BAL
-from icub_teleop.balance.support_phase import LOG
+from icub_teleop.balance.support_planner import LOG
 
 pytestmark = pytest.mark.slow
 

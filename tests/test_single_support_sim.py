@@ -1,7 +1,7 @@
-"""Single support in closed loop (issue 10): the synthetic operator's
-one_foot, and a hostile operator who lifts the foot without shifting the
-weight (the CoM shift removed from the stream): the robot delays the lift,
-stays up, and the log says so."""
+"""Single support in closed loop: the synthetic operator's one_foot, and a
+hostile operator who lifts the foot without shifting the weight (the CoM
+shift removed from the stream): the robot delays the lift, stays up, and
+the log says so."""
 
 import logging
 
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from single_support_helpers import check_single_support, run
 
+from icub_teleop.balance.corrector import ZmpCorrectorConfig
 from icub_teleop.balance.monitor import SLICES as BAL
-from icub_teleop.balance.support_phase import LOG, Phase
-from icub_teleop.balance.zmp import ZmpCorrectorConfig
+from icub_teleop.balance.support_planner import LOG, Phase
 from icub_teleop.geometry import polygon
 from icub_teleop.robot.station import MakeKinematicPlant
 
@@ -33,7 +33,7 @@ def test_one_foot_the_robot_lifts_its_right_foot_and_puts_it_back(nominal):
 
 
 def test_hostile_operator_lift_is_delayed_not_lost(nominal, tmp_path, caplog):
-    caplog.set_level(logging.WARNING, logger="icub_teleop.balance.support_phase")
+    caplog.set_level(logging.WARNING, logger="icub_teleop.balance.support_planner")
     summary, signals = run(tmp_path, duration_s=10.0, variant="no_com_shift")
     lift = check_single_support(tmp_path, summary, signals, stance="left")
     nominal_lift = nominal[1]["support_phase"]["lift_details"][0]

@@ -1,28 +1,31 @@
-"""SupportPhasePlanner (issue 10) on plain arrays: the phase sequence, the
-CoM moved over the stance sole before the polygon shrinks and the lift, a
-lift delayed while the robot's CoM is not there, chatter filtered, aborted
-shifts, the landing waiting for contact, the pass-through in double support;
-and its math (minimum-jerk transfer, filters, targets, bounds)."""
+"""SupportPhasePlanner (balance.support_planner) on plain arrays: the phase
+sequence, the CoM moved over the stance sole before the polygon shrinks and
+the lift, a lift delayed while the robot's CoM is not there, chatter
+filtered, aborted shifts, the landing waiting for contact, the pass-through
+in double support; and its math (minimum-jerk transfer, filters, targets,
+bounds)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from icub_teleop.balance.support_phase import (
+from icub_teleop.balance.corrector import ZmpCorrectorConfig
+from icub_teleop.balance.support_phase import SupportPhaseConfig
+from icub_teleop.balance.support_planner import (
+    LOG,
     Phase,
     PlannerInputs,
     PlannerState,
-    SupportPhaseConfig,
     SupportPhasePlanner,
     clamp_swing_offset,
+    double_support_com,
     minimum_jerk,
     stance_com_target,
     third_order_step,
     transfer_duration,
 )
-from icub_teleop.balance.zmp import ZmpCorrectorConfig
-from icub_teleop.errors import MotionDataError
+from icub_teleop.errors import BalanceConfigError, MotionDataError
 from icub_teleop.geometry import polygon
 from icub_teleop.motion.synthetic import make_motion
 from icub_teleop.motion.variants import apply_variant
@@ -145,11 +148,11 @@ def test_swing_offset_is_bounded_and_keeps_the_feet_apart():
 
 
 def test_config_errors_name_the_field():
-    with pytest.raises(ValueError, match="clearance_m"):
+    with pytest.raises(BalanceConfigError, match="clearance_m"):
         SupportPhaseConfig(clearance_m=-0.01).validate()
-    with pytest.raises(ValueError, match="max_lift_m"):
+    with pytest.raises(BalanceConfigError, match="max_lift_m"):
         SupportPhaseConfig(max_lift_m=0.01).validate()
-    with pytest.raises(ValueError, match="touchdown_corners"):
+    with pytest.raises(BalanceConfigError, match="touchdown_corners"):
         SupportPhaseConfig(touchdown_corners=5).validate()
 
 
@@ -160,6 +163,8 @@ def test_double_support_passes_the_mapper_com_through_exactly():
         d = (0.01 * np.sin(0.01 * k), 0.03 * np.sin(0.02 * k))
         s = r.tick(0, desired=d)
         assert np.array_equal(s.p_out, np.asarray(d)) and s.phase == Phase.DOUBLE
+        # what the kinematic fast path plans with in double support
+        assert np.array_equal(double_support_com(d), s.p_out)
     assert r.planner.support_mode(s) == 0 and r.planner.margin_mode(s) == 0
     assert not np.any(r.planner.feet_offset(s)[0])
 
@@ -205,7 +210,6 @@ def test_a_robot_whose_com_cannot_follow_delays_the_lift_for_as_long_as_it_takes
     assert r.s.phase == Phase.SHIFT and r.s.lifts == 0
     assert r.planner.support_mode(r.s) == 0 and r.planner.support_stack(r.s) == 0
     log = r.planner.log_vector(r.s, r.t)
-    from icub_teleop.balance.support_phase import LOG
     assert log[LOG["waiting_s"]] == pytest.approx(5.0, abs=0.01)
     r.stuck = False
     r.run(1, 2.0)

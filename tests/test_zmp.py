@@ -1,4 +1,5 @@
-"""The eq. (13) ZMP/LIPM correction (icub_teleop.balance.zmp), without a diagram.
+"""The eq. (13) ZMP/LIPM correction (icub_teleop.balance: lipm, zmp_qp,
+correction), without a diagram.
 
 Every expected value is recomputed here from the LIPM (zmp_test_helpers),
 the closed-form per-axis clamp, Drake's ZmpPlanner or the analytic cosh/sinh
@@ -26,22 +27,17 @@ from zmp_test_helpers import (
     min_jerk_path,
     run,
     shrunk,
+    solve_qp2_exact,
     stack,
     synthetic_reference,
     zmp_test_config,
 )
 
-from icub_teleop.balance.zmp import (
-    SOLVERS,
-    CorrectorState,
-    ZmpCorrection,
-    ZmpCorrectorConfig,
-    ZmpQp,
-    dcm_coefficients,
-    lipm_zmp_from_positions,
-    solve_qp2_exact,
-)
-from icub_teleop.errors import DegeneratePolygonError
+from icub_teleop.balance.correction import CorrectorState, ZmpCorrection
+from icub_teleop.balance.corrector import ZmpCorrectorConfig
+from icub_teleop.balance.lipm import dcm_coefficients, lipm_zmp_from_positions
+from icub_teleop.balance.zmp_qp import SOLVERS, ZmpQp
+from icub_teleop.errors import BalanceConfigError, DegeneratePolygonError
 from icub_teleop.geometry.polygon import (
     centroid,
     contains,
@@ -52,7 +48,7 @@ from icub_teleop.geometry.polygon import (
     signed_distance,
 )
 
-QP_SOLVERS = ["daqp", "osqp", "clarabel", "scs"]
+QP_SOLVERS = list(SOLVERS)  # daqp (its Clarabel fallback), clarabel alone
 TOL = 1e-9
 BOUNDARY_TOL = 1e-9
 
@@ -100,11 +96,12 @@ solver_options: {max_iter: 50}
     assert cfg.reference_source_enum.value == "measured"
     ZmpCorrection(cfg)  # valid
     for bad in ({"reference_source": "feedback"}, {"regularisation_target": "middle"},
-                {"solver": "gurobi"}, {"R_weights": [1.0]}, {"margin_m": -0.01},
+                {"solver": "gurobi"}, {"solver": "osqp"}, {"R_weights": [1.0]},
+                {"margin_m": -0.01},
                 {"R_weights": [0.0, 1.0], "regularisation_weights": [0.0, 1.0]},
                 {"period_s": 0.0}):
         c = zmp_test_config(**bad)
-        with pytest.raises(ValueError, match="ZmpCorrectorConfig"):
+        with pytest.raises(BalanceConfigError, match="ZmpCorrectorConfig"):
             ZmpCorrection(c)
 
 
@@ -201,7 +198,7 @@ def test_general_polygon_solution_matches_enumeration_and_scipy(solver, points, 
     assert signed_distance(poly, sol.p_WZmp) >= -1e-12
 
 
-@pytest.mark.parametrize("solver", sorted(SOLVERS))
+@pytest.mark.parametrize("solver", QP_SOLVERS)
 def test_every_solver_agrees_on_a_corrected_run(solver):
     """All solvers give the same corrected trajectory (to rounding)."""
     poly = POLYGONS["double_rotated_20deg"]
@@ -499,10 +496,7 @@ def test_random_unbalanced_trajectories_stay_balanced(data):
     h = 0.46 + amp * np.sin(2 * np.pi * f * T * np.arange(len(D)))
     # (eq. 13 alone, capture_constraint off, runs away on such references:
     # shown deterministically above; here the product default)
-    # (OSQP is left out: on the slivers of feasible ZMPs a changing h can
-    # leave it hits its iteration limit and the corrector holds; see
-    # benchmarks/bench_zmp.py)
-    cfg = zmp_test_config(solver=data.draw(st.sampled_from(["clarabel", "scs"])))
+    cfg = zmp_test_config(solver=data.draw(st.sampled_from(QP_SOLVERS)))
     _, out = run(cfg, D, poly, h=h)
     _check_corrected(cfg, D, poly, h, out, expect_correction=False,
                      strict_capture=amp == 0.0)
@@ -554,6 +548,26 @@ def test_polygon_change_to_single_support_keeps_the_zmp_inside():
 
 
 # -------------------------------------------- (e) failures and bad input ----
+def test_a_failed_daqp_solve_falls_back_to_clarabel():
+    """DAQP stopped after one iteration (exit flag -4, iteration limit): the
+    QP goes to Clarabel through the MathematicalProgram, whose point is
+    polished to the same exact answer, and the corrected run is the same."""
+    box = rect_polygon([0.0, 0.0], (0.1, 0.06))
+    Q = 2.0 * np.eye(2)
+    target = np.array([0.2, 0.1])  # outside: the corner (0.05, 0.03) binds
+    sol = ZmpQp("daqp", solver_options={"iter_limit": 1}).solve(Q, -Q @ target, box.A, box.b)
+    assert sol.ok and sol.zmp_active
+    assert sol.status == "daqp(exit flag -4), then kSolutionFound"
+    np.testing.assert_allclose(sol.p_WZmp, [0.05, 0.03], atol=1e-15)
+    assert ZmpQp("daqp").solve(Q, -Q @ target, box.A, box.b).status == "daqp"
+    poly = POLYGONS["double_rotated_20deg"]
+    D = hip_roll_reference(0.12, duration_s=2.0)
+    _, ref = run(zmp_test_config(), D, poly)
+    _, out = run(zmp_test_config(solver_options={"iter_limit": 1}), D, poly)
+    assert out[-1].fallback_count == 0 and sum(o.constraint_active for o in out) > 50
+    np.testing.assert_allclose(stack(out, "p_WCoM"), stack(ref, "p_WCoM"), atol=1e-12)
+
+
 def test_failed_solve_holds_the_last_safe_reference_and_counts():
     poly = POLYGONS["double_rotated_20deg"]
     D = hip_roll_reference(0.12, duration_s=1.5)

@@ -1,11 +1,13 @@
 """Shared pieces of the ZMP corrector tests: iCub-sized support polygons,
-CoM references, and LIPM quantities recomputed independently of zmp.py."""
+CoM references, LIPM quantities and the QP's exact solution (an
+enumeration oracle), recomputed independently of icub_teleop.balance."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from icub_teleop.balance.zmp import CorrectorState, ZmpCorrection, ZmpCorrectorConfig
+from icub_teleop.balance.correction import CorrectorState, ZmpCorrection
+from icub_teleop.balance.corrector import ZmpCorrectorConfig
 from icub_teleop.errors import DegeneratePolygonError
 from icub_teleop.geometry.polygon import (
     SupportPolygon,
@@ -68,6 +70,48 @@ def corrected_zmp(C: np.ndarray, c0: np.ndarray, h: np.ndarray | float,
     X = np.vstack([c0, c0, C])
     hh = np.broadcast_to(np.asarray(h, float), (C.shape[0],))[:, None]
     return X[1:-1] - hh / g * (X[2:] - 2 * X[1:-1] + X[:-2]) / T**2
+
+
+def solve_qp2_exact(Q: np.ndarray, q: np.ndarray, G: np.ndarray, h: np.ndarray,
+                    feas_tol: float = 1e-12) -> tuple[np.ndarray, tuple[int, ...]]:
+    """The tests' oracle: exact min ½xᵀQx + qᵀx s.t. G x ≤ h for x ∈ R², Q ≻ 0.
+
+    Enumerates every active set of size 0, 1, 2 (vectorised) and returns the
+    feasible candidate of least cost (the optimum is one of them) and its
+    active rows. Raises ValueError if no candidate is feasible.
+    """
+    Q = np.asarray(Q, float)
+    q = np.asarray(q, float)
+    G = np.asarray(G, float)
+    h = np.asarray(h, float)
+    keep = np.linalg.norm(G, axis=1) > 0
+    idx = np.flatnonzero(keep)
+    G, h = G[keep], h[keep]
+    m = G.shape[0]
+    Qi = np.linalg.inv(Q)
+    x_unc = -Qi @ q
+    # Singles: x = x_unc − Q⁻¹g (g·x_unc − h)/(gᵀQ⁻¹g).
+    QiG = G @ Qi.T  # rows Q⁻¹ g_i
+    mu = (G @ x_unc - h) / np.einsum("ij,ij->i", G, QiG)
+    X1 = x_unc[None, :] - mu[:, None] * QiG
+    # Pairs: the vertex of rows i, j (Cramer), skipping parallel rows.
+    i, j = np.triu_indices(m, k=1)
+    det = G[i, 0] * G[j, 1] - G[i, 1] * G[j, 0]
+    ok = np.abs(det) > 1e-12
+    i, j, det = i[ok], j[ok], det[ok]
+    X2 = np.column_stack([(h[i] * G[j, 1] - G[i, 1] * h[j]) / det,
+                          (G[i, 0] * h[j] - h[i] * G[j, 0]) / det])
+    X = np.vstack([x_unc[None, :], X1, X2])
+    sets: list[tuple[int, ...]] = [()] + [(int(idx[k]),) for k in range(m)] + \
+        [(int(idx[a]), int(idx[b])) for a, b in zip(i, j)]
+    scale = 1.0 + (np.max(np.abs(h)) if m else 0.0)
+    feas = np.all(X @ G.T <= h[None, :] + feas_tol * scale, axis=1)
+    if not np.any(feas):
+        raise ValueError("QP infeasible: no point satisfies G x <= h")
+    cost = 0.5 * np.einsum("ij,jk,ik->i", X, Q, X) + X @ q
+    cost[~feas] = np.inf
+    k = int(np.argmin(cost))
+    return X[k].copy(), sets[k]
 
 
 def run(cfg: ZmpCorrectorConfig, D: np.ndarray, poly: SupportPolygon | None,
@@ -160,8 +204,6 @@ def zmp_test_config(**kw):
     margin all round. (The shipped default, 4 cm fore-aft and 5.5 cm
     sideways, is for the closed loop on iCub: it leaves no area of a single
     6 cm wide sole, which several tests here use.)"""
-    from icub_teleop.balance.zmp import ZmpCorrectorConfig
-
     kw.setdefault("margin_m", 0.02)
     kw.setdefault("margin_y_m", -1.0)
     return ZmpCorrectorConfig(**kw)

@@ -19,7 +19,8 @@ then discrete updates, each computed from the state before them):
      latch (MvnSource, replay; a FaultyMotion's lost samples left out);
   2. mapper: maps the samples of the previous latch in order, then smooths
      (RetargetingMapper._update);
-  3. support phases (DOUBLE): the planned CoM = the mapper's previous CoM;
+  3. support phases (DOUBLE): the planned CoM = the mapper's previous CoM
+     (support_planner.double_support_com);
   4. robot: CoM at the controller's configuration q_k, the polygon of both
      soles' corners (held while they move less than 0.1 mm: BalanceMonitor's
      feet polygon);
@@ -57,8 +58,9 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
+from ..balance.correction import CorrectorState, ZmpCorrection
 from ..balance.monitor import BalanceMonitor
-from ..balance.zmp import ZmpCorrection
+from ..balance.support_planner import double_support_com
 from ..control.controller import DifferentialIkController
 from ..control.tasks import BaseTask, ComTask, FramePoseTask, JointReference, PostureTask
 from ..errors import ScenarioError
@@ -371,15 +373,15 @@ class _Loop:
         mp = self.mapper
         rstate = mp.retargeter.initial_state()
         sstate = mp.smoother.initial_state(rstate.output)
-        p_planned = sstate.refs.p_WCoM_desired  # the support phases, DOUBLE: one tick behind
+        # the support phases in DOUBLE: the mapper's CoM, one tick behind
+        p_planned = double_support_com(sstate.refs.p_WCoM_desired)
         src = _Latch(replay.frame(0))
         src_frames = src.frames  # what the mapper reads: the previous latch's
         src.step(replay, 0.0)
         rstate, sstate = self._map(rstate, sstate, src_frames, 0.0)
         self._controller_init(q)
         m_state = self._com_state(cmd[32:])
-        d = np.asarray(p_planned, float)
-        zs = self.zmp.initial_state(d if np.isfinite(d).all() else m_state[:2])
+        zs = self.zmp.initialize(CorrectorState(), p_planned, m_state)
         counters = [0, 0]  # held ticks, levels handed to Clarabel
         status = np.zeros(2 * L + 3)
         A["mapper_rejections"] = np.zeros((n, len(rstate.rejections)))
@@ -394,7 +396,7 @@ class _Loop:
             # support phases (the mapper's previous CoM), monitor (q_k)
             src_frames = src.frames
             src.step(replay, t)
-            p_planned = sstate.refs.p_WCoM_desired
+            p_planned = double_support_com(sstate.refs.p_WCoM_desired)
             rstate, sstate = self._map(rstate, sstate, src_frames, t)
             w1 = time.perf_counter()
             kin.set_positions(q)

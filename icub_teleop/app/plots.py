@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..balance.monitor import SLICES as BAL
-from ..balance.support_phase import LOG, PHASE_NAMES, Phase
+from ..balance.support_planner import LOG, PHASE_NAMES, Phase
 from ..errors import UsageError
 from ..robot.icub import JOINT_NAMES, upper_body_indices
 

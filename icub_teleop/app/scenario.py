@@ -18,9 +18,9 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
 from pydrake.visualization import VisualizationConfig
 
+from ..balance.corrector import ZmpCorrectorConfig
 from ..balance.monitor import BalanceConfig
 from ..balance.support_phase import SupportPhaseConfig
-from ..balance.zmp import ZmpCorrectorConfig
 from ..control.controller import DifferentialIkConfig, load_controller_config, validate_config
 from ..errors import ScenarioError
 from ..motion.edit import crop_motion

@@ -13,7 +13,7 @@ from typing import Optional
 import numpy as np
 
 from ..balance.monitor import SLICES as BAL
-from ..balance.support_phase import support_phase_summary
+from ..balance.support_summary import support_phase_summary
 from ..robot.icub import JOINT_NAMES, IcubModel, upper_body_indices
 from .diagrams import BuiltDiagram
 from .robustness import command_summary, input_summary

@@ -1,12 +1,13 @@
-"""ZmpCorrector: the LeafSystem that keeps the retargeted CoM balanced.
+"""ZmpCorrector: the LeafSystem that keeps the retargeted CoM balanced
+(paper §IV-D, eq. 12-13), and ZmpCorrectorConfig, its configuration.
 
 Ticks with a periodic discrete update at config.period_s (default 4 ms):
-each tick solves the eq. (13) QP of :mod:`icub_teleop.balance.zmp` exactly once, in
-the update; the outputs only read the discrete state (no direct
-feedthrough, no solve per Eval).
+each tick runs :meth:`.correction.ZmpCorrection.tick` once, which solves
+the eq. (13) QP of :mod:`.zmp_qp` at most once; the outputs only read the
+discrete state (no direct feedthrough, no solve per Eval).
 
-Reference source (config.reference_source), i.e. where ṗ_prev and p_CoM of
-eq. (13) come from:
+Reference source (config.reference_source), i.e. where the velocity and
+the CoM of eq. (13) come from:
 
 * ``reference`` (default): the corrector's own integrated reference (its
   previous output). Then a balanced desired motion passes through unchanged
@@ -19,19 +20,21 @@ eq. (13) come from:
 * ``measured``: the robot's measured CoM position and velocity, as in the
   paper ("the last CoM velocity ... measured from the robot"). It corrects
   against what the robot actually does, at the price of the properties above
-  (the output is then measured + T ṗ, never the input itself). With the
-  PD-driven simulated iCub it is unstable: in the closed-loop fall_back run a
-  5 mm/s settling transient at the start was never braked (each tick re-bases
-  the reference on the lagging robot, one tick ahead of it) and the robot
-  walked its CoM off its feet within 1.2 s.
+  (the output is then measured + T v, never the input itself). With the
+  PD-driven simulated iCub it is unstable: each tick re-bases the reference
+  on the lagging robot, one tick ahead of it, so a small settling transient
+  is never braked and the CoM walks off the feet.
 
 Before the first tick an initialization event puts the reference at rest on
-the desired CoM (or the measured one if the desired is not finite yet).
-Non-finite inputs, an unusable polygon or a failed solve hold the last safe
-reference and increment the fallback counter.
+the desired CoM (or the measured one if the desired is not finite yet:
+ZmpCorrection.initialize). Non-finite inputs, an unusable polygon or a
+failed solve hold the last safe reference and increment the fallback
+counter.
 """
 
-from __future__ import annotations
+import math
+from dataclasses import dataclass, field
+from typing import Union
 
 import numpy as np
 from pydrake.common.value import Value
@@ -43,10 +46,126 @@ from pydrake.systems.framework import (
     LeafSystem,
 )
 
+from ..errors import BalanceConfigError
 from ..geometry.polygon import SupportPolygon
-from .zmp import CorrectorState, ZmpCorrection, ZmpCorrectorConfig
+from .correction import CorrectorState, ReferenceSource, RegularisationTarget, ZmpCorrection
+from .zmp_qp import SOLVERS
 
-__all__ = ["ZmpCorrector"]
+__all__ = ["ZmpCorrector", "ZmpCorrectorConfig"]
+
+
+@dataclass
+class ZmpCorrectorConfig:
+    """Configuration of the ZMP corrector (yaml_load_typed-able; the
+    scenario's `zmp:`). The formulation is :mod:`.correction`'s.
+
+    R_weights: diag of R on (v_des − v⁺) [s²/m²], (x, y).
+    regularisation_weights: diag of W on (p − p_reg) [1/m²], (x, y); the
+      original's 1:2 ratio, small against k² R ≈ 6e-3 (T = 4 ms, h = 0.5 m).
+    regularisation_target: "desired_zmp" | "polygon_centre".
+    reference_source: "reference" | "measured" (module docstring).
+    margin_m: safety margin the support polygon is shrunk by [m] (the ZMP
+      polygon), fore-aft. The real CoP runs past the LIPM ZMP of the
+      reference (pelvis and trunk angular momentum, vertical CoM
+      acceleration, PD lag), so the margins are what keeps the measured ZMP
+      inside the feet in closed loop; the defaults do so in the paper's
+      scenarios (tests/test_teleop_scenarios.py).
+    margin_y_m: a different margin across (world y) than along (x) [m]:
+      the polygon minus the box [±margin_m] x [±margin_y_m] (Minkowski
+      difference); < 0 uses margin_m (a disc: every edge in by it).
+      Sideways the whole-body motion (pelvis and trunk roll) drives the real
+      ZMP further past the LIPM's than fore-aft, and iCub's soles are only
+      6 cm wide.
+    single_support_margin_m, single_support_margin_y_m: the margins
+      (fore-aft, sideways [m]) used instead when the `margin_mode` input of
+      the ZmpCorrector says single support (:mod:`.support_phase`: the
+      stance sole and the weight transfers onto it). A 5.4 cm wide sole
+      shrunk by the double-support sideways margin has no area; single
+      support is only entered once the CoM is over the stance foot and moves
+      slowly, so a smaller sideways margin holds there.
+    capture_constraint: also keep the discrete capture point inside the ZMP
+      polygon shrunk by a further capture_margin_m [m] (> 0 so that a CoM
+      brought to rest by the constraint can start back inwards).
+    capture_reset_m: a capture point further than this [m] outside the
+      capture polygon at the start of a tick gets its velocity reset onto it
+      (counted) instead of the reference diverging.
+    position_gain_per_s: feedback of (desired − reference) CoM into v_des
+      [1/s]; 0 gives the paper's pure velocity tracking.
+    period_s: controller period T [s]; gravity_mps2: g [m/s²].
+    min_com_height_m: a measured CoM height below this is invalid input.
+    solver: the first QP solver tried, a name in zmp_qp.SOLVERS ("daqp",
+      with Clarabel as its fallback, or "clarabel" alone); solver_options:
+      that solver's settings.
+    max_polygon_edges: rows reserved in the program for the polygon.
+    """
+
+    enabled: bool = True
+    margin_m: float = 0.04
+    margin_y_m: float = 0.055  # lateral (world y) margin [m]; < 0: margin_m
+    single_support_margin_m: float = 0.03  # fore-aft margin in single support [m]
+    single_support_margin_y_m: float = 0.012  # sideways margin in single support [m]
+    R_weights: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    regularisation_weights: list[float] = field(default_factory=lambda: [1e-4, 2e-4])
+    regularisation_target: str = RegularisationTarget.DESIRED_ZMP.value
+    reference_source: str = ReferenceSource.REFERENCE.value
+    capture_constraint: bool = True
+    capture_margin_m: float = 0.005
+    capture_reset_m: float = 0.002
+    position_gain_per_s: float = 2.0
+    period_s: float = 0.004
+    gravity_mps2: float = 9.81
+    min_com_height_m: float = 0.1
+    solver: str = "daqp"
+    solver_options: dict[str, Union[int, float, str]] = field(default_factory=dict)
+    max_polygon_edges: int = 16
+
+    def validate(self) -> None:
+        """Raises BalanceConfigError naming the first bad field."""
+        def bad(name: str, why: str) -> BalanceConfigError:
+            return BalanceConfigError(f"ZmpCorrectorConfig.{name}: {why}")
+        for name in ("R_weights", "regularisation_weights"):
+            w = np.asarray(getattr(self, name), dtype=float)
+            if w.shape != (2,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+                raise bad(name, f"need 2 finite weights >= 0, got {getattr(self, name)}")
+        R = np.asarray(self.R_weights, float)
+        W = np.asarray(self.regularisation_weights, float)
+        if np.any(R + W <= 0):
+            raise bad("R_weights", "R + W must be positive on both axes (strictly convex QP)")
+        try:
+            ReferenceSource(self.reference_source)
+        except ValueError:
+            raise bad("reference_source", f"{self.reference_source!r} not in "
+                      f"{[e.value for e in ReferenceSource]}") from None
+        try:
+            RegularisationTarget(self.regularisation_target)
+        except ValueError:
+            raise bad("regularisation_target", f"{self.regularisation_target!r} not in "
+                      f"{[e.value for e in RegularisationTarget]}") from None
+        for name in ("period_s", "gravity_mps2", "min_com_height_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise bad(name, f"must be finite and > 0, got {v}")
+        if not math.isfinite(self.margin_y_m):
+            raise bad("margin_y_m", f"must be finite, got {self.margin_y_m}")
+        for name in ("margin_m", "capture_margin_m", "capture_reset_m",
+                     "single_support_margin_m", "single_support_margin_y_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise bad(name, f"must be finite and >= 0, got {v}")
+        if not (math.isfinite(self.position_gain_per_s) and self.position_gain_per_s >= 0):
+            raise bad("position_gain_per_s", f"must be finite and >= 0, got {self.position_gain_per_s}")
+        if self.solver not in SOLVERS:
+            raise bad("solver", f"{self.solver!r} not in {list(SOLVERS)}")
+        if int(self.max_polygon_edges) < 3:
+            raise bad("max_polygon_edges", f"must be >= 3, got {self.max_polygon_edges}")
+
+    @property
+    def reference_source_enum(self) -> ReferenceSource:
+        return ReferenceSource(self.reference_source)
+
+    @property
+    def regularisation_target_enum(self) -> RegularisationTarget:
+        return RegularisationTarget(self.regularisation_target)
 
 
 class ZmpCorrector(LeafSystem):
@@ -130,13 +249,8 @@ class ZmpCorrector(LeafSystem):
         return np.asarray(d, float), np.asarray(m, float), poly
 
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
-        d = np.asarray(self._desired.Eval(context), float)
-        m = np.asarray(self._measured.Eval(context), float)
-        s = self.get_state(context)
-        if np.all(np.isfinite(d)):
-            s = self._core.initial_state(d)
-        elif np.all(np.isfinite(m[:2])):
-            s = self._core.initial_state(m[:2])
+        s = self._core.initialize(self.get_state(context), self._desired.Eval(context),
+                                  self._measured.Eval(context))
         discrete_state.get_mutable_vector(self._xd).SetFromVector(s.to_vector())
         return EventStatus.Succeeded()
 

@@ -34,6 +34,8 @@ from ..errors import DegeneratePolygonError
 from ..geometry import polygon
 from ..robot.icub import IcubModel
 
+__all__ = ["MAX_POLYGON_VERTICES", "SLICES", "STATE_SIZE", "BalanceConfig", "BalanceMonitor"]
+
 GRAVITY = 9.81
 
 # Layout of the discrete state / `balance` output vector.
