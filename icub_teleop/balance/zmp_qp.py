@@ -27,10 +27,10 @@ Every solver's point is then polished: the rows within 1 mm of binding (or
 singles first, then pairs; the first whose KKT point (two variables, one or
 two equality rows, solved in closed form) is feasible to 1e-12 m and has
 multipliers ≥ −1e-9 is the answer. So a saturated ZMP lies on the polygon's
-edge to rounding, whatever the solver's own tolerances: without it DAQP's
-point can sit 1e-13 m outside the polygon on the corrector's QPs and
-3e-12 m on badly conditioned ones, Clarabel's 1e-5 m inside
-(benchmarks/bench_zmp.py measures both).
+edge to rounding and inside every row to 1e-12 m, whatever the solver's own
+tolerances: DAQP's point is feasible only to its primal tolerance (slightly
+outside an edge, more so on a badly conditioned Q), an interior point's
+strictly inside, off the edge (benchmarks/bench_zmp.py measures both).
 """
 
 import itertools
