@@ -130,6 +130,34 @@ def _add_compare(sub):
     p.set_defaults(func="icub_teleop.app.compare:cli_compare")
 
 
+def _add_batch(sub):
+    p = sub.add_parser("batch", help="retarget a collection of recordings, one Dask task "
+                                     "per take, into a dataset with an index")
+    p.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help=".mvnx / .bvh files, YARP-dump folders, folders of them, globs")
+    p.add_argument("--out", required=True, help="output folder (index.csv, takes/<take>/)")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--kinematic", action="store_true",
+                      help="no physics (the kinematic fast path)")
+    mode.add_argument("--physics", action="store_true",
+                      help="the simulation with contact (default: the scenario's own mode)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: the cores available)")
+    p.add_argument("--scheduler", default=None,
+                   help="tcp://HOST:PORT of a running Dask scheduler (instead of local workers)")
+    p.add_argument("--scenario", default="replay", help="a teleop scenario name or YAML path")
+    p.add_argument("--force", action="store_true", help="redo takes already done")
+    p.add_argument("--rate", type=float, default=None,
+                   help="trajectory and export rate [Hz] (default: the controller's)")
+    p.add_argument("--start", type=float, default=None, help="replay each take from [s]")
+    p.add_argument("--end", type=float, default=None, help="... to [s]")
+    p.add_argument("--plots", action="store_true", help="also write each take's plots")
+    p.add_argument("--memory-limit", default=None,
+                   help="per local worker, e.g. 4GiB (default: the memory over the workers)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func="icub_teleop.app.batch:cli_batch")
+
+
 def _add_bench(sub):
     p = sub.add_parser("bench", help="run the benchmarks (writes a JSON report)")
     p.add_argument("--out", default=None, help="report path (default logs/bench-<UTC>.json)")
@@ -159,7 +187,7 @@ def make_parser() -> argparse.ArgumentParser:
                         version=f"icub-teleop {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (_add_run, _add_stream, _add_synth, _add_diagram, _add_plot, _add_compare,
-                _add_bench):
+                _add_batch, _add_bench):
         add(sub)
     return parser
 

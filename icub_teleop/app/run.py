@@ -18,6 +18,7 @@ A kinematic replay with nothing to watch live runs the kinematic fast path
 import functools
 import signal
 import sys
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -98,6 +99,8 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
     simulator = None
     wall0 = time.perf_counter()
     t_sim = 0.0
+    # Ctrl-C is the main thread's (a worker thread, e.g. a Dask task, cannot set handlers)
+    owns_sigint = threading.current_thread() is threading.main_thread()
     previous_sigint = signal.getsignal(signal.SIGINT)
     try:
         built = build(scenario, meshcat)
@@ -129,7 +132,8 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
         summary["reason"] = f"{type(e).__name__}: {e}"
         summary["traceback"] = traceback.format_exc()
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # let the log be written
+        if owns_sigint:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # let the log be written
         try:
             wall = time.perf_counter() - wall0
             if simulator is not None:
@@ -175,7 +179,8 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
         finally:
             if built is not None:
                 built.close()
-            signal.signal(signal.SIGINT, previous_sigint)
+            if owns_sigint:
+                signal.signal(signal.SIGINT, previous_sigint)
     return summary
 
 
