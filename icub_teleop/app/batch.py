@@ -129,7 +129,9 @@ _SUMMARY_COLUMNS = ("fell", "zmp_inside_fraction", "cop_min_margin_m", "upper_bo
 # ---------------------------------------------------------------- inputs
 @dataclass(frozen=True)
 class Take:
-    """One input: its name (unique in the batch) and its path."""
+    """One input: its name (unique in the batch) and its absolute path (as
+    given: symbolic links kept, so that the run's input_source is the path
+    `icub-teleop run --input` would be given)."""
 
     name: str
     path: Path
@@ -164,10 +166,10 @@ def discover_takes(inputs: list[str]) -> list[Take]:
     seen: set[Path] = set()
 
     def add(name: str, path: Path) -> None:
-        r = path.resolve()
+        r = path.resolve()  # one take per file, however reached; named as given
         if r not in seen:
             seen.add(r)
-            takes.append(Take(name, r))
+            takes.append(Take(name, Path(os.path.abspath(path))))
 
     for arg in inputs:
         p = Path(arg).expanduser()
@@ -451,6 +453,7 @@ class BatchResult:
     wall_s: float
     index_files: list[Path]
     scheduler: str = ""
+    workers: list[str] = field(default_factory=list)  # the workers' addresses
 
     @property
     def errors(self) -> list[dict]:
@@ -538,8 +541,8 @@ def _quiet_dask() -> Iterator[None]:
 def _progress(total: int, quiet: bool) -> tqdm:
     return tqdm(total=total, unit="take", file=sys.stderr, disable=quiet or total == 0,
                 dynamic_ncols=True, smoothing=0.0,
-                bar_format="{desc} {n_fmt}/{total_fmt} takes {postfix} | "
-                           "{elapsed} elapsed, ETA {remaining}")
+                bar_format="{n_fmt}/{total_fmt} takes{postfix} | {elapsed} elapsed, "
+                           "ETA {remaining}")
 
 
 def run_batch(inputs: list[str], out_dir: Path, *, scenario: str = "replay",
@@ -576,6 +579,7 @@ def run_batch(inputs: list[str], out_dir: Path, *, scenario: str = "replay",
     done: dict[str, dict] = dict(skipped)
     n_workers = workers or len(os.sched_getaffinity(0))
     address = ""
+    worker_addresses: list[str] = []
     if not quiet:
         where = "" if scheduler else f" on {n_workers} local worker(s)"
         print(f"batch: {len(takes)} takes: {len(skipped)} skipped (done before with this "
@@ -587,11 +591,12 @@ def run_batch(inputs: list[str], out_dir: Path, *, scenario: str = "replay",
         files = write_index(out, rows)
         result = BatchResult(out, rows, ran=len(done) - len(skipped), skipped=len(skipped),
                              wall_s=time.perf_counter() - w0, index_files=files,
-                             scheduler=address)
+                             scheduler=address, workers=worker_addresses)
         frames = sum(r["frames"] or 0 for r in rows if not r.get("skipped"))
         atomic_write_json(out / BATCH_FILE, {
             "inputs": list(inputs), "scenario": scenario, "mode": mode,
             "workers": None if scheduler else n_workers, "scheduler": address,
+            "worker_addresses": worker_addresses,
             "started_utc": started, "wall_s": result.wall_s, "finished": not index_only,
             "takes": len(takes), "ran": result.ran, "skipped": result.skipped,
             "ok": result.ok, "errors": len(result.errors), "frames_run": frames,
@@ -604,6 +609,8 @@ def run_batch(inputs: list[str], out_dir: Path, *, scenario: str = "replay",
     try:
         with _quiet_dask(), dask_client(scheduler, n_workers, memory_limit) as client:
             address = client.scheduler.address
+            if not scheduler:  # a local cluster's workers are all up (a remote one's join later)
+                worker_addresses[:] = sorted(client.scheduler_info()["workers"])
             futures = {}
             for spec in specs:
                 size = sum(f[1] for f in spec.identity.get("files", []))
