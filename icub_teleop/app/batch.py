@@ -99,23 +99,23 @@ INDEX_COLUMNS = (
     ("take", "string"),  # the take's name (its path under the input folder)
     ("status", "string"),  # ok | error
     ("error", "string"),  # why, for an error ("" when ok)
-    ("duration_s", "double"),  # the replayed recording's first to last sample [s]
+    ("duration_s", "float64"),  # the replayed recording's first to last sample [s]
     ("frames", "int64"),  # its samples
     ("fell", "bool"),  # the robot fell (BalanceMonitor)
-    ("zmp_inside_fraction", "double"),  # of the ticks after the lead-in
-    ("cop_min_margin_m", "double"),  # the CoP's smallest margin in the support polygon [m]
-    ("upper_body_rmse_deg", "double"),  # retargeted vs robot upper-body joints [deg]
-    ("wall_s", "double"),  # the take's task, start to end [s]
+    ("zmp_inside_fraction", "float64"),  # of the ticks after the lead-in
+    ("cop_min_margin_m", "float64"),  # the CoP's smallest margin in the support polygon [m]
+    ("upper_body_rmse_deg", "float64"),  # retargeted vs robot upper-body joints [deg]
+    ("wall_s", "float64"),  # the take's task, start to end [s]
     ("input", "string"),  # the input's path
     ("mode", "string"),  # kinematic | physics
     ("completed", "bool"),  # the run reached its end
-    ("fell_at_s", "double"),  # [s] on the run's time base (lead-in included)
-    ("max_foot_tilt_deg", "double"),
-    ("max_foot_slip_m", "double"),
-    ("com_drift_m", "double"),
-    ("zmp_min_margin_m", "double"),
-    ("rate_hz", "double"),  # the recording's sample rate [Hz]
-    ("realtime_factor", "double"),  # simulated (or replayed) s per wall s of the run
+    ("fell_at_s", "float64"),  # [s] on the run's time base (lead-in included)
+    ("max_foot_tilt_deg", "float64"),
+    ("max_foot_slip_m", "float64"),
+    ("com_drift_m", "float64"),
+    ("zmp_min_margin_m", "float64"),
+    ("rate_hz", "float64"),  # the recording's sample rate [Hz]
+    ("realtime_factor", "float64"),  # simulated (or replayed) s per wall s of the run
     ("output", "string"),  # the take's folder, relative to DIR
     ("skipped", "bool"),  # done by an earlier batch with the same configuration
     ("config_hash", "string"),
@@ -431,7 +431,9 @@ def write_index(out: Path, rows: list[dict]) -> list[Path]:
         import pyarrow.parquet as pq
     except ImportError:
         return written
-    schema = pa.schema([(name, getattr(pa, kind)()) for name, kind in INDEX_COLUMNS])
+    types = {"string": pa.string(), "bool": pa.bool_(), "int64": pa.int64(),
+             "float64": pa.float64()}
+    schema = pa.schema([(name, types[kind]) for name, kind in INDEX_COLUMNS])
     table = pa.Table.from_pylist([{c: r.get(c) for c in _COLUMN_NAMES} for r in rows],
                                  schema=schema)
     sink = pa.BufferOutputStream()
