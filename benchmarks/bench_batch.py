@@ -15,9 +15,10 @@ Rows (each one batch, run_batch with --force, so every take runs):
   scheduler             per no-op task, 1 worker: submitted together
                         (throughput) and one after another (round trip)
 frames/s: recording frames retargeted per wall second of the whole batch
-(cluster start and stop included); takes/hour likewise. The 2-worker rows
-share this machine's 2 cores with whatever else runs (the report records
-the load average).
+(cluster start and stop included); takes/hour likewise. CPU per take: the
+worker process's CPU time over the task (index column cpu_s), what a take
+costs a core it has to itself. The 2-worker rows share this machine's 2
+cores with whatever else runs (the report records the load average).
 """
 
 import argparse
@@ -58,12 +59,19 @@ def _one_batch(inputs: list[str], out: Path, *, kinematic: bool, workers: int,
     ok = [r for r in res.rows if r["status"] == "ok"]
     frames = sum(r["frames"] or 0 for r in ok)
     motion_s = sum(r["duration_s"] or 0.0 for r in ok)
-    overhead, loop = [], []
+    overhead, loop, per_take = [], [], []
     for r in ok:
         summary = json.loads((out / r["output"] / "summary.json").read_text())
         loop.append(summary["wall_s"])
         overhead.append(r["wall_s"] - summary["wall_s"])
+        per_take.append({"take": r["take"], "frames": r["frames"], "duration_s": r["duration_s"],
+                         "simulated_s": summary.get("simulated_s"), "wall_s": r["wall_s"],
+                         "cpu_s": r["cpu_s"], "loop_wall_s": summary["wall_s"],
+                         "fast_path": bool(summary.get("kinematic_fast_path"))})
+    cpu = sum(r["cpu_s"] for r in ok)
     return {"wall_s": wall, "takes": len(res.rows), "ok": len(ok), "frames": frames,
+            "cpu_s": cpu, "frames_per_cpu_s": frames / cpu, "motion_s_per_cpu_s": motion_s / cpu,
+            "task_cpu_s": [r["cpu_s"] for r in ok], "per_take": per_take,
             "motion_s": motion_s, "frames_per_s": frames / wall,
             "takes_per_hour": len(ok) / wall * 3600.0, "task_wall_s": [r["wall_s"] for r in ok],
             "loop_wall_s": loop, "per_take_overhead_s": overhead,
@@ -127,6 +135,11 @@ def run(quick: bool = False) -> dict:
                 dict(group=g, figure=f"{mode}, {label}: takes/hour", unit="takes/h",
                      median=r["takes_per_hour"]),
             ]
+            s = stats(r["task_cpu_s"])
+            rows.append(dict(group=g, figure=f"  {label}: CPU per take", unit="s",
+                             median=s["median"], p10=s["p10"], p90=s["p90"],
+                             note=f"{r['frames_per_cpu_s']:.0f} frames and "
+                                  f"{r['motion_s_per_cpu_s']:.2f} s of motion per CPU s"))
             s = stats(r["per_take_overhead_s"])
             rows.append(dict(group=g, figure=f"  {label}: per take besides its loop", unit="s",
                              median=s["median"], p10=s["p10"], p90=s["p90"]))

@@ -106,6 +106,7 @@ INDEX_COLUMNS = (
     ("cop_min_margin_m", "float64"),  # the CoP's smallest margin in the support polygon [m]
     ("upper_body_rmse_deg", "float64"),  # retargeted vs robot upper-body joints [deg]
     ("wall_s", "float64"),  # the take's task, start to end [s]
+    ("cpu_s", "float64"),  # the CPU time of the worker process over the task [s]
     ("input", "string"),  # the input's path
     ("mode", "string"),  # kinematic | physics
     ("completed", "bool"),  # the run reached its end
@@ -362,7 +363,7 @@ def run_take(spec: TakeSpec) -> dict:
     """One take on a worker: the run (app.run.run_scenario, as the command
     line's), its exports, take.json; returns its index row. Raises only on
     a bug of ours (Dask then retries the task once)."""
-    w0 = time.perf_counter()
+    w0, c0 = time.perf_counter(), time.process_time()
     out = Path(spec.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / TAKE_FILE).unlink(missing_ok=True)  # not done until written again
@@ -394,6 +395,7 @@ def run_take(spec: TakeSpec) -> dict:
         row["status"] = "error"
         row["error"] = export_error or str(summary.get("reason") or "the run did not complete")
     row["wall_s"] = time.perf_counter() - w0
+    row["cpu_s"] = time.process_time() - c0
     atomic_write_json(out / TAKE_FILE, {
         "config_hash": spec.config_hash, "input": spec.input, "identity": spec.identity,
         "overrides": spec.overrides(), "rate_hz": spec.rate_hz, "exports": exported,
