@@ -28,7 +28,7 @@ from distributed import Client, LocalCluster
 from icub_teleop.app import batch as B
 from icub_teleop.app.cli import main
 from icub_teleop.app.exports import export_run
-from icub_teleop.app.run import apply_cli_overrides, run_scenario
+from icub_teleop.app.run import apply_cli_overrides, check_input, run_scenario
 from icub_teleop.app.scenario import load_scenario
 from icub_teleop.errors import UsageError
 
@@ -87,13 +87,13 @@ def assert_same_run(batch_dir: Path, serial_dir: Path) -> None:
 
 def _serial_run(take: Path, out: Path, *, kinematic: bool, end_s: float) -> Path:
     """What `icub-teleop run replay --input TAKE [--kinematic] --end END`
-    runs (app.run.cli_run: load_scenario, apply_cli_overrides,
+    runs (app.run.cli_run: load_scenario, apply_cli_overrides, check_input,
     run_scenario), without the plots and the Meshcat replay."""
     sc = load_scenario("replay")
     apply_cli_overrides(sc, argparse.Namespace(input=str(take), kinematic=kinematic,
                                                start=None, end=end_s))
     sc.log.plots = False
-    run_scenario(sc, out, record_html=False, progress=False)
+    run_scenario(sc, out, record_html=False, progress=False, motion=check_input(sc))
     return out
 
 

@@ -13,7 +13,7 @@ from icub_teleop.app.exports import (
     _continuous,
     export_run,
 )
-from icub_teleop.app.run import apply_cli_overrides, run_scenario
+from icub_teleop.app.run import apply_cli_overrides, check_input, run_scenario
 from icub_teleop.app.scenario import load_scenario
 from icub_teleop.geometry.rotations import quat_about_axis, quat_to_matrix
 from icub_teleop.robot.icub import JOINT_NAMES
@@ -33,9 +33,10 @@ def run(shared_data, tmp_path_factory):
         input=str(shared_data / "mvnx" / "andresfr_test_mocap.mvnx"), kinematic=True,
         start=None, end=0.6))
     sc.log.plots = False
-    summary = run_scenario(sc, out, record_html=False, progress=False)
+    motion = check_input(sc)
+    summary = run_scenario(sc, out, record_html=False, progress=False, motion=motion)
     assert summary["completed"], summary.get("reason")
-    return out, summary
+    return out, {**summary, "motion_duration_s": float(motion.t[-1] - motion.t[0])}
 
 
 def test_forward_kinematics_is_drakes(model):

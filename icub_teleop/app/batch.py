@@ -12,9 +12,10 @@ globs of any of them. A take's name is its path relative to the folder
 given, or its own name when given itself; its outputs go to
 DIR/takes/<name>/:
   scenario.yaml, summary.json, signals.npz  what `icub-teleop run S --input
-      TAKE [--kinematic] [--start] [--end]` writes (app.run.run_scenario on
-      the scenario the command line sets up, `scenario_for_take`), without
-      the Meshcat replay and, unless --plots, the plots;
+      TAKE [--kinematic] [--start] [--end]` writes (app.run's check_input
+      and run_scenario on the scenario the command line sets up,
+      `scenario_for_take`), without the Meshcat replay and, unless --plots,
+      the plots;
   trajectory.npz, motion.npz, gmr.pkl  the robot's motion for learners
       (app.exports);
   run.log  what the take's run logged (warnings, the URDF's repairs);
@@ -33,12 +34,13 @@ this batch computes (`config_hash`: the resolved base scenario, the take's
 command-line overrides, the export rate, the input's content (SHA-256 of its
 bytes, reused while its files' sizes and mtimes are unchanged), the versions
 of icub_teleop, Drake and icub-models and the content of models/), and the
-take's outcome was its own (ok, or an error its run reported); --force
+take's outcome was its own (ok, or an error of its input or its run); --force
 redoes it. A take whose worker died, or whose task raised, is not recorded
 as done and runs again next time.
 
 Isolation: a corrupt or unsupported input gives its row status `error` and
-the run's reason, and the batch goes on. A task that raises is retried once
+the error `icub-teleop run` would print for it (check_input), a run that
+does not complete the run's reason, and the batch goes on. A task that raises is retried once
 (retries=1 on its future); a worker that dies while running a take is
 replaced and the take retried once (the local scheduler's allowed-failures
 is 1), then recorded as an error.
@@ -77,11 +79,11 @@ from distributed.scheduler import KilledWorker
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from tqdm import tqdm
 
-from ..errors import UsageError
+from ..errors import IcubTeleopError, UsageError
 from ..motion.yarp_dump import STREAMS
 from ..paths import models_dir
 from .exports import export_run
-from .run import apply_cli_overrides, run_scenario
+from .run import apply_cli_overrides, check_input, run_scenario
 from .run_folder import atomic_write_bytes, atomic_write_json
 from .scenario import Scenario, load_scenario
 
@@ -371,29 +373,34 @@ def run_take(spec: TakeSpec) -> dict:
                            kinematic=spec.kinematic, start_s=spec.start_s, end_s=spec.end_s,
                            plots=spec.plots)
     row = _base_row(spec, _mode_of(spec, sc))
+    exported: dict = {}
     with _take_log(out / "run.log"):
-        summary = run_scenario(sc, out, record_html=False, progress=False)
-        exported = {}
-        export_error = None
-        if summary.get("completed"):
-            try:
-                exported = export_run(out, sc, summary, spec.rate_hz)
-            except Exception as e:  # the run's files stay; the row says what failed
-                export_error = f"exports: {type(e).__name__}: {e}"
-                logging.getLogger("icub_teleop").error("%s\n%s", export_error,
-                                                       traceback.format_exc())
-    for k in _SUMMARY_COLUMNS:
-        v = summary.get(k)
-        row[k] = v if isinstance(v, bool) or v is None else _finite(v)
-    row["duration_s"] = _finite(summary.get("motion_duration_s"))
-    frames = summary.get("motion_frames")
-    row["frames"] = int(frames) if frames is not None else None
-    row["rate_hz"] = _finite(summary.get("motion_rate_hz"))
-    if summary.get("completed") and export_error is None:
-        row["status"] = "ok"
-    else:
-        row["status"] = "error"
-        row["error"] = export_error or str(summary.get("reason") or "the run did not complete")
+        try:  # the input, checked and loaded as `icub-teleop run` does before building
+            motion = check_input(sc)
+        except IcubTeleopError as e:  # a corrupt or unsupported input: the take's error
+            row.update(status="error", error=f"{type(e).__name__}: {e}", completed=False)
+            logging.getLogger("icub_teleop").error("%s", row["error"])
+            motion = None
+        if motion is not None:
+            row.update(frames=int(motion.num_samples), rate_hz=float(motion.rate_hz),
+                       duration_s=float(motion.t[-1] - motion.t[0]))
+            summary = run_scenario(sc, out, record_html=False, progress=False, motion=motion)
+            for k in _SUMMARY_COLUMNS:
+                v = summary.get(k)
+                row[k] = v if isinstance(v, bool) or v is None else _finite(v)
+            row["status"], row["error"] = "ok", ""
+            if not summary.get("completed"):
+                row["status"] = "error"
+                row["error"] = str(summary.get("reason") or "the run did not complete")
+            else:
+                try:
+                    exported = export_run(out, sc, summary, spec.rate_hz,
+                                          motion_duration_s=row["duration_s"])
+                except Exception as e:  # the run's files stay; the row says what failed
+                    row["status"] = "error"
+                    row["error"] = f"exports: {type(e).__name__}: {e}"
+                    logging.getLogger("icub_teleop").error("%s\n%s", row["error"],
+                                                           traceback.format_exc())
     row["wall_s"] = time.perf_counter() - w0
     row["cpu_s"] = time.process_time() - c0
     atomic_write_json(out / TAKE_FILE, {

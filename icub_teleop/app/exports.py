@@ -55,7 +55,7 @@ from ..retargeting.retargeter import CONTACT_MODE_NAMES
 from ..robot.icub import JOINT_NAMES, load_robot_config
 from ..robot.station import MakeKinematicPlant
 from .run_folder import atomic_write_bytes
-from .scenario import Scenario
+from .scenario import Scenario, load_scenario_motion
 
 __all__ = ["GMR_FILE", "MOTION_FILE", "TRAJECTORY_FILE", "ExportModel", "Trajectory",
            "body_motion", "controller_period_s", "export_run", "learner_exports",
@@ -236,10 +236,11 @@ def controller_period_s(summary: dict, scenario: Scenario) -> float:
 
 
 def resample_run(signals: dict, summary: dict, scenario: Scenario, model: ExportModel,
-                 rate_hz: Optional[float] = None) -> Trajectory:
+                 motion_duration_s: float, rate_hz: Optional[float] = None) -> Trajectory:
     """The run's trajectory at rate_hz [Hz] (default the controller's,
     controller_period_s) from its signals (signals.npz), summary and
-    scenario (motion.hold_start_s: where the recording starts)."""
+    scenario; the recording plays from motion.hold_start_s (the lead-in) for
+    motion_duration_s [s] (its first to last sample)."""
     period = 1.0 / float(rate_hz) if rate_hz else controller_period_s(summary, scenario)
     if not (np.isfinite(period) and period > 0):
         raise ValueError(f"export rate must be > 0 Hz, got {rate_hz}")
@@ -259,7 +260,7 @@ def resample_run(signals: dict, summary: dict, scenario: Scenario, model: Export
     mode_rows = np.clip(np.searchsorted(t_mode, t + _SNAP_S, side="right") - 1, 0, len(t_mode) - 1)
     mode = np.asarray(signals["contact_mode"], dtype=float)[0, mode_rows].astype(int)
     start = max(float(scenario.motion.hold_start_s), 0.0)
-    end = start + float(summary.get("motion_duration_s", t_x[-1] - start))
+    end = start + float(motion_duration_s)
     return Trajectory(
         t_s=t, q_joints_rad=_lerp(q[:, model.q_index], i, f),
         p_WB_m=_lerp(q[:, model.pos_slice], i, f), quat_WB_wxyz=_slerp_rows(quat, i, f),
@@ -348,23 +349,28 @@ def learner_exports(model: ExportModel, traj: Trajectory) -> tuple[dict, dict]:
 
 
 def export_run(run_dir: Path, scenario: Optional[Scenario] = None,
-               summary: Optional[dict] = None, rate_hz: Optional[float] = None
-               ) -> dict[str, str]:
+               summary: Optional[dict] = None, rate_hz: Optional[float] = None, *,
+               motion_duration_s: Optional[float] = None) -> dict[str, str]:
     """Write trajectory.npz, motion.npz and gmr.pkl into a completed
     replay's run folder; returns {"trajectory" | "motion" | "gmr": path}.
-    scenario, summary: the run's (default: its scenario.yaml, summary.json).
-    The recording's span needs the summary's motion_duration_s (runs
-    before it had that key: the span ends with the run)."""
+    scenario, summary: the run's (default: its scenario.yaml, summary.json);
+    motion_duration_s: the replayed recording's first to last sample [s]
+    (default: the scenario's recording, loaded)."""
     run_dir = Path(run_dir)
     if summary is None:
         summary = json.loads((run_dir / "summary.json").read_text())
     if scenario is None:
         scenario = yaml_load_typed(schema=Scenario, filename=str(run_dir / "scenario.yaml"))
+    if motion_duration_s is None:
+        motion = load_scenario_motion(scenario)
+        if motion is None:
+            raise ValueError(f"{run_dir}: a live run has no recording to export")
+        motion_duration_s = float(motion.t[-1] - motion.t[0])
     with np.load(run_dir / "signals.npz") as z:
         signals = {k: z[k] for k in ("plant_state", "plant_state.t", "balance", "balance.t",
                                      "contact_mode", "contact_mode.t")}
     model = ExportModel.for_robot(scenario.robot)
-    traj = resample_run(signals, summary, scenario, model, rate_hz)
+    traj = resample_run(signals, summary, scenario, model, motion_duration_s, rate_hz)
     motion, gmr = learner_exports(model, traj)
     out = {"trajectory": run_dir / TRAJECTORY_FILE, "motion": run_dir / MOTION_FILE,
            "gmr": run_dir / GMR_FILE}

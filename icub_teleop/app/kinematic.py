@@ -79,7 +79,7 @@ from .meshcat_viz import offline_meshcat, set_default_camera
 from .plots import make_plots
 from .run_folder import atomic_write_bytes, atomic_write_json, atomic_write_npz, default_run_dir
 from .scenario import Scenario, load_scenario_motion
-from .summary import balance_summary, motion_summary, teleop_summary
+from .summary import balance_summary, teleop_summary
 
 __all__ = ["KinematicSetup", "balance_signals", "retarget_kinematic", "run_kinematic",
            "with_periods"]
@@ -622,7 +622,6 @@ def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[boo
             "realtime_factor": float(res["t"][-1]) / loop_s if loop_s > 0 else None,
             "tick_s": T, "ticks": ticks, "frames": int(motion.num_samples),
             "frames_per_s": ticks / loop_s if loop_s > 0 else None})
-        summary.update(motion_summary(motion))
         summary.update(balance_summary(signals, sc))
         try:
             summary.update(teleop_summary(signals, sc, setup.icub))

@@ -14,14 +14,12 @@ import numpy as np
 
 from ..balance.monitor import SLICES as BAL
 from ..balance.support_summary import support_phase_summary
-from ..motion.model import HumanMotion
 from ..robot.icub import JOINT_NAMES, IcubModel, upper_body_indices
 from .diagrams import BuiltDiagram
 from .robustness import command_summary, input_summary
 from .scenario import Scenario
 
-__all__ = ["balance_summary", "motion_summary", "progress_text", "teleop_run_summary",
-           "teleop_summary"]
+__all__ = ["balance_summary", "progress_text", "teleop_run_summary", "teleop_summary"]
 
 
 def balance_summary(signals: dict, scenario: Scenario) -> dict:
@@ -110,18 +108,6 @@ def teleop_summary(signals: dict, scenario: Scenario, icub: IcubModel) -> dict:
     return out
 
 
-def motion_summary(motion: HumanMotion, lead_in_s: float = 0.0) -> dict:
-    """The replayed recording (windowed, before any lead-in): `motion_frames`
-    its samples, `motion_duration_s` [s] its first to last sample,
-    `motion_rate_hz` [Hz]. lead_in_s [s]: the lead-in shift_motion put
-    before it (its repeated first samples, at t < lead_in_s, not counted)."""
-    t = np.asarray(motion.t, dtype=float)
-    if lead_in_s > 0:
-        t = t[t >= t[0] + lead_in_s]
-    return {"motion_frames": int(t.size), "motion_duration_s": float(t[-1] - t[0]),
-            "motion_rate_hz": float(motion.rate_hz)}
-
-
 def teleop_run_summary(built: BuiltDiagram, signals: dict, scenario: Scenario) -> dict:
     """A teleoperation run's figures beyond balance_summary's: tracking,
     solves, input and command safety ({} for a run without teleoperation)."""
@@ -129,8 +115,6 @@ def teleop_run_summary(built: BuiltDiagram, signals: dict, scenario: Scenario) -
         return {}
     icub = built.station.icub
     out = teleop_summary(signals, scenario, icub)
-    if built.teleop.motion is not None:  # a replay (lead-in included)
-        out.update(motion_summary(built.teleop.motion, scenario.motion.hold_start_s))
     t = signals["q_cmd.t"]
     reached = (float(t[-1]) if t.size else 0.0) - max(scenario.motion.hold_start_s, 0.0)
     out["input"].update(input_summary(signals, built.teleop.source, until_s=reached))
