@@ -96,7 +96,7 @@ INDEX_CSV = "index.csv"
 INDEX_PARQUET = "index.parquet"
 BATCH_FILE = "batch.json"
 
-# The index: one row per input (the columns first). Types for Parquet.
+# The index: one row per input, the columns a learner filters on first; types for Parquet.
 INDEX_COLUMNS = (
     ("take", "string"),  # the take's name (its path under the input folder)
     ("status", "string"),  # ok | error

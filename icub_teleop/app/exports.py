@@ -303,8 +303,8 @@ def body_motion(model: ExportModel, traj: Trajectory, rows: np.ndarray) -> dict:
 
 
 def _npz_bytes(arrays: dict) -> bytes:
-    """An uncompressed .npz (float noise does not compress: zlib saved ~15 %
-    of motion.npz at several times the export's own cost)."""
+    """An uncompressed .npz: the low bits of float trajectories barely
+    compress, and zlib would cost more time than the exports themselves."""
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     return buf.getvalue()
