@@ -312,20 +312,27 @@ def test_the_configuration_hash_follows_the_input_and_the_settings(tmp_path):
     assert h != B.config_hash(base + "duration_s: 2\n", o, changed, None)
 
 
-def test_the_index_as_csv_and_parquet(tmp_path):
-    rows = [{"take": "a.bvh", "status": "ok", "error": "", "duration_s": 1.25, "frames": 151,
-             "fell": False, "wall_s": 3.5, "skipped": True},
-            {"take": "b.bvh", "status": "error", "error": "MotionDataError: b.bvh: cut short",
-             "frames": None, "fell": None}]
-    files = B.write_index(tmp_path, rows)
+_ROWS = [{"take": "a.bvh", "status": "ok", "error": "", "duration_s": 1.25, "frames": 151,
+          "fell": False, "wall_s": 3.5, "skipped": True},
+         {"take": "b.bvh", "status": "error", "error": "MotionDataError: b.bvh: cut short",
+          "frames": None, "fell": None}]
+
+
+def test_the_index_csv(tmp_path):
+    B.write_index(tmp_path, _ROWS)
     back = _index(tmp_path)
     assert list(back[0]) == [name for name, _ in B.INDEX_COLUMNS]
     assert back[0]["duration_s"] == "1.25" and back[0]["frames"] == "151"
     assert back[0]["fell"] == "False" and back[1]["fell"] == "" and back[1]["frames"] == ""
-    assert back[1]["error"] == rows[1]["error"]
+    assert back[1]["error"] == _ROWS[1]["error"]
+
+
+def test_the_index_parquet_with_pyarrow(tmp_path):
     pq = pytest.importorskip("pyarrow.parquet")
+    files = B.write_index(tmp_path, _ROWS)
     assert tmp_path / "index.parquet" in files
     table = pq.read_table(tmp_path / "index.parquet").to_pylist()
+    assert list(table[0]) == [name for name, _ in B.INDEX_COLUMNS]
     assert table[0]["frames"] == 151 and table[0]["fell"] is False and table[0]["skipped"]
     assert table[1]["status"] == "error" and table[1]["frames"] is None
     assert table[0]["zmp_inside_fraction"] is None

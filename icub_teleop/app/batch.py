@@ -533,7 +533,15 @@ def dask_client(scheduler: Optional[str], workers: int,
         finally:
             client.close()
     finally:
-        cluster.close()
+        # a worker whose interpreter takes over the nanny's 4 s to tear down
+        # after the last take is killed; that is the end, not a failure
+        nanny = logging.getLogger("distributed.nanny")
+        level = nanny.level
+        nanny.setLevel(logging.ERROR)
+        try:
+            cluster.close()
+        finally:
+            nanny.setLevel(level)
 
 
 @contextmanager
