@@ -202,7 +202,7 @@ def check_live_run(r: "LiveRun", motion: HumanMotion, spec: str) -> dict:
 
 def mapper_counts(signals: dict) -> dict:
     """frames mapped, rejected (total) and by reason at the end of a run."""
-    from icub_teleop.retargeting.retargeter import REJECTION_REASONS
+    from icub_teleop.retargeting import REJECTION_REASONS
 
     st = signals["mapper_status"][:, -1]
     rej = signals["mapper_rejections"][:, -1]

@@ -1,4 +1,4 @@
-"""MvnSource's live latch lead (latency, issue 8): a live source latches
+"""MvnSource's live latch lead (latency): a live source latches
 `latch_lead_s` before each multiple of its period, so that the mapper ticking
 on the multiples maps the sample in the same tick; replay is unaffected."""
 
@@ -8,6 +8,7 @@ from mvn_stream_helpers import random_motion
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from icub_teleop.errors import ConfigError
 from icub_teleop.motion.source import STATUS_SAMPLE_INDEX, MvnSource, MvnSourceConfig
 from icub_teleop.motion.udp import MvnReceiver, MvnSender
 
@@ -58,5 +59,5 @@ def test_replay_latches_on_the_multiples_whatever_the_lead():
 
 @pytest.mark.parametrize("lead", [-0.001, PERIOD, 0.01])
 def test_a_lead_outside_the_period_is_refused(lead):
-    with pytest.raises(ValueError, match="latch_lead_s"):
+    with pytest.raises(ConfigError, match="latch_lead_s"):
         MvnSourceConfig(mode="live", period_s=PERIOD, latch_lead_s=lead).validate()

@@ -13,12 +13,15 @@ from pydrake.common.yaml import yaml_load_typed
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from icub_teleop.errors import ConfigError
+from icub_teleop.motion.faults import apply_replay_faults
 from icub_teleop.motion.source import (
     STATUS_FRESH,
     STATUS_SAMPLE_AGE,
     STATUS_SAMPLE_INDEX,
     MvnSource,
     MvnSourceConfig,
+    ReplayLatch,
 )
 from icub_teleop.motion.udp import MvnReceiver, MvnSender
 
@@ -59,7 +62,7 @@ character_id: 2
 @pytest.mark.parametrize("bad", [dict(mode="file"), dict(timeout_s=0.0),
                                  dict(period_s=-1.0), dict(period_s=math.nan)])
 def test_bad_config_is_refused(bad):
-    with pytest.raises(ValueError, match="MvnSourceConfig"):
+    with pytest.raises(ConfigError, match="MvnSourceConfig"):
         MvnSource(MvnSourceConfig(**bad), motion=random_motion(n=3))
 
 
@@ -101,6 +104,28 @@ def test_replay_output_is_latched_not_recomputed_per_eval():
     sim.get_context().SetTime(0.5)
     sim.AdvanceTo(1.8)
     assert outputs(source, ctx)[0].index == motion.index_at(1.796)
+
+
+@pytest.mark.parametrize("fault", ["", "loss=0.3,seed=4"])
+def test_replay_latch_delivers_every_sample_once_and_lost_ones_never(fault):
+    motion = random_motion(n=120, rate_hz=240.0, seed=23)
+    m = apply_replay_faults(motion, fault) if fault else motion
+    mask = getattr(m, "delivered", np.ones(motion.num_samples, dtype=bool))
+    assert fault == "" or not mask.all()
+    latch = ReplayLatch(m, timeout_s=0.1)
+    s = latch.initial()
+    assert s.frame.index == 0 and s.frames == () and not s.fresh and s.index == -1
+    delivered = []
+    for k in range(40):  # a latch every 10 ms: two or three samples new at each
+        t = k * 0.01
+        s = latch.latch(t, s)
+        delivered += [f.index for f in s.frames]
+        assert s.index == m.index_at(motion.t[0] + t) and s.frame.index == s.index
+        assert s.age_s == pytest.approx(motion.t[0] + t - motion.t[s.index], abs=1e-12)
+        assert s.fresh == (s.age_s <= 0.1)
+        again = latch.latch(t, s)  # the same index again: nothing new, the frame kept
+        assert again.frames == () and again.frame is s.frame and again.cursor == s.cursor
+    assert delivered == [i for i in range(s.index + 1) if mask[i]]
 
 
 def test_replay_goes_stale_after_the_recording_ends():

@@ -18,7 +18,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from icub_teleop.errors import JointMapError
+from icub_teleop.errors import ConfigError, JointMapError
 from icub_teleop.geometry import polygon
 from icub_teleop.geometry.rotations import matrix_to_quat, rot_y, rot_z
 from icub_teleop.motion.model import (
@@ -31,8 +31,7 @@ from icub_teleop.motion.model import (
 )
 from icub_teleop.motion.source import MvnSource, MvnSourceConfig
 from icub_teleop.motion.synthetic import Skeleton, make_motion
-from icub_teleop.retargeting.mapper import RetargetingMapper
-from icub_teleop.retargeting.retargeter import (
+from icub_teleop.retargeting import (
     DOUBLE_SUPPORT,
     LEFT_SUPPORT,
     RIGHT_SUPPORT,
@@ -42,6 +41,7 @@ from icub_teleop.retargeting.retargeter import (
     HumanStart,
     Retargeter,
     RetargetingConfig,
+    RetargetingMapper,
     RobotTargets,
     SampleChecks,
     com_offset,
@@ -165,7 +165,7 @@ def test_bad_configs_are_rejected(change):
             setattr(cfg, k, dataclasses.replace(getattr(cfg, k), **v))
         else:
             setattr(cfg, k, v)
-    with pytest.raises(ValueError, match="RetargetingConfig"):
+    with pytest.raises(ConfigError, match="RetargetingConfig"):
         cfg.validate()
 
 

@@ -41,7 +41,7 @@ from icub_teleop.motion.model import (
     HumanMotion,
 )
 from icub_teleop.motion.synthetic import Skeleton
-from icub_teleop.retargeting.retargeter import (
+from icub_teleop.retargeting import (
     AXES,
     HumanStart,
     JointMap,

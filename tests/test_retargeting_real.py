@@ -16,7 +16,7 @@ from icub_teleop.geometry.rotations import quat_to_matrix
 from icub_teleop.motion.model import JOINT_INDEX, SEGMENT_INDEX, HumanMotion
 from icub_teleop.motion.mvnx import read_mvnx
 from icub_teleop.motion.yarp_dump import read_yarp_dump
-from icub_teleop.retargeting.retargeter import (
+from icub_teleop.retargeting import (
     DOUBLE_SUPPORT,
     LEFT_SUPPORT,
     RIGHT_SUPPORT,

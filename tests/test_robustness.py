@@ -35,8 +35,7 @@ from icub_teleop.motion.faults import (
 from icub_teleop.motion.model import JOINT_INDEX, SEGMENT_INDEX, HumanFrame
 from icub_teleop.motion.source import MvnSource, MvnSourceConfig
 from icub_teleop.motion.synthetic import make_motion
-from icub_teleop.retargeting.mapper import INPUT_HOLDS, RetargetingMapper
-from icub_teleop.retargeting.retargeter import (
+from icub_teleop.retargeting import (
     BLEND,
     HOLD,
     REJECTION_REASONS,
@@ -52,6 +51,7 @@ from icub_teleop.retargeting.retargeter import (
     smootherstep,
     step_problem,
 )
+from icub_teleop.retargeting.mapper import INPUT_HOLDS, RetargetingMapper
 from icub_teleop.robot.start_posture import load_start_posture
 from icub_teleop.robot.station import MakeKinematicPlant
 

@@ -49,7 +49,7 @@ from ..motion.model import HumanMotion
 from ..motion.source import MvnSource
 from ..paths import diagrams_dir, installed
 from ..retargeting.mapper import RetargetingMapper
-from ..retargeting.retargeter import RobotTargets
+from ..retargeting.targets import RobotTargets
 from ..robot.icub import load_robot_config
 from ..robot.kinematic_robot import KinematicRobot
 from ..robot.station import AddIcubStation, AddKinematicStation, Station, desired_state_for

@@ -4,7 +4,7 @@ no physics and no Drake Simulator.
 `retarget_kinematic(motion, scenario)` computes what the kinematic teleop
 diagram (`MakeTeleopDiagram` with `scenario.kinematic`) computes, as a plain
 loop over the controller ticks that calls the pure pieces directly: the
-mapper's Retargeter.step and ReferenceSmoother.tick, `ZmpCorrection.tick`
+source's `ReplayLatch`, the mapper's `MapperTick`, `ZmpCorrection.tick`
 and the controller's double-support `HierarchicalQp` on its own kinematics.
 Every period of the scenario is set to one tick T (`with_periods`), by
 default the recording's own sample period, so that each tick consumes one
@@ -16,9 +16,9 @@ one tick late and commands nothing else.
 Tick k at t_k = k T follows the diagram's event order (unrestricted updates,
 then discrete updates, each computed from the state before them):
   1. source: latches frame_at(t_0 + t_k) and the samples new since its last
-     latch (MvnSource, replay; a FaultyMotion's lost samples left out);
+     latch (MvnSource's ReplayLatch; a FaultyMotion's lost samples left out);
   2. mapper: maps the samples of the previous latch in order, then smooths
-     (RetargetingMapper._update);
+     (RetargetingMapper's MapperTick);
   3. support phases (DOUBLE): the planned CoM = the mapper's previous CoM
      (support_planner.double_support_com);
   4. robot: CoM at the controller's configuration q_k, the polygon of both
@@ -38,7 +38,7 @@ from it: signals.npz with the diagram's signal names, and the
 BalanceMonitor's signals from the real BalanceMonitor replayed over the
 result (`balance_signals`), so that the summary and the plots are the
 diagram's. tests/test_kinematic.py keeps it equal to the diagram, signal for
-signal: a change to the systems' update logic must be mirrored here.
+signal.
 """
 
 import copy
@@ -69,8 +69,10 @@ from ..geometry.rotations import matrix_to_quat, quat_to_matrix
 from ..motion.edit import shift_motion
 from ..motion.faults import apply_replay_faults
 from ..motion.model import HumanMotion
-from ..retargeting.mapper import RetargetingMapper
-from ..retargeting.retargeter import JointMap, RobotTargets, load_joint_map
+from ..motion.source import LatchedSample, ReplayLatch
+from ..retargeting.joint_map import JointMap, load_joint_map
+from ..retargeting.mapper import MapperTick
+from ..retargeting.targets import RobotTargets
 from ..robot.icub import load_robot_config
 from ..robot.kinematic_robot import kinematic_state
 from ..robot.start_posture import load_start_posture
@@ -199,29 +201,6 @@ def retarget_kinematic(motion: HumanMotion, scenario: Scenario, *,
     return _Loop(setup, sc, motion, replay, T).run(K)
 
 
-class _Latch:
-    """MvnSource's replay latch (zero-order hold; the samples new since the
-    previous latch, those a FaultyMotion lost left out)."""
-
-    __slots__ = ("index", "frame", "frames", "cursor", "age")
-
-    def __init__(self, frame) -> None:
-        self.index, self.frame, self.frames, self.cursor, self.age = -1, frame, (), -1, math.inf
-
-    def step(self, m, t: float) -> None:
-        tm = float(m.t[0]) + t
-        i = m.index_at(tm)
-        self.age = max(0.0, tm - float(m.t[i]))
-        if i == self.index and self.frame is not None:
-            self.frames = ()
-            return
-        delivered = getattr(m, "delivered", None)
-        new = [k for k in range(self.cursor + 1, i + 1) if delivered is None or delivered[k]]
-        self.frames = tuple(m.frame(k) for k in new)
-        self.frame = self.frames[-1] if new and new[-1] == i else m.frame(i)
-        self.index, self.cursor = i, max(i, self.cursor)
-
-
 class _Loop:
     """The tick loop's state and arrays (one run)."""
 
@@ -233,9 +212,11 @@ class _Loop:
         self.kin = ctrl.kin
         self.icub = setup.icub
         self.hqp = ctrl.hqp  # the double-support cascade
-        # the mapper's pure parts (Retargeter, ReferenceSmoother), as its _update runs them
-        self.mapper = RetargetingMapper.for_motion(setup.targets, motion, sc.retargeting,
-                                                   setup.joint_map_for(sc))
+        # the source's replay latch and the mapper's tick, as MvnSource and
+        # RetargetingMapper run them
+        self.latch = ReplayLatch(replay, sc.mvn_source.timeout_s)
+        self.mapper = MapperTick.for_motion(setup.targets, motion, sc.retargeting,
+                                            setup.joint_map_for(sc))
         self.zmp = ZmpCorrection(sc.zmp)
         self.default_polygon = setup.targets.support
         stack = set(ctrl._stack_tasks[0]) if hasattr(ctrl, "_stack_tasks") else set(ctrl.tasks)
@@ -252,23 +233,6 @@ class _Loop:
         self.soles = [plant.GetFrameByName(n, inst) for n in self.icub.sole_frame_names]
         self.p_SC = np.asarray(self.icub.p_SC)
         self._feet_hull = polygon.HeldHull()  # BalanceMonitor's rule
-
-    # ---- the mapper (RetargetingMapper._update)
-    def _map(self, rstate, sstate, frames: tuple, now: float):
-        mp = self.mapper
-        new = rstate
-        resumed = False
-        for frame in frames:
-            before = new
-            new = mp.retargeter.step(new, frame, now)
-            if new.frames_mapped != before.frames_mapped and before.rejected_since_good > 0:
-                resumed = True
-        t_good = new.good_now if math.isfinite(new.good_now) else -math.inf
-        frame_t = float(new.last_good.t) if new.last_good is not None else math.nan
-        smoothed = mp.smoother.tick(sstate, now, new.output, t_good, mp.hold_after_s(new),
-                                    resumed, blend_first=mp.retargeter.human_start is None,
-                                    frame_t=frame_t)
-        return new, smoothed
 
     # ---- the robot's side the ZMP corrector reads (BalanceMonitor's rules)
     def _feet_polygon(self) -> Optional[polygon.SupportPolygon]:
@@ -362,7 +326,6 @@ class _Loop:
             "tick_ms": np.zeros(K), "tick_cpu_ms": np.zeros(K), "jacobian_ms": np.zeros(K),
             "level_ms": np.zeros((K, self.hqp.num_levels)),
         }
-        timeout = sc.mvn_source.timeout_s
         m, replay = self.m, self.replay
 
         # ---- initialization: unrestricted events, then discrete ones, each
@@ -370,22 +333,21 @@ class _Loop:
         q = self.s.plant.GetPositions(self.s.plant.CreateDefaultContext()).copy()
         cmd = np.concatenate([np.clip(q[kin.joint_q_index], self.icub.q_lower,
                                       self.icub.q_upper), np.zeros(32)])
-        mp = self.mapper
-        rstate = mp.retargeter.initial_state()
-        sstate = mp.smoother.initial_state(rstate.output)
+        mapper_tick, latch = self.mapper.tick, self.latch.latch
+        rstate, sstate = self.mapper.initial_state()
         # the support phases in DOUBLE: the mapper's CoM, one tick behind
         p_planned = double_support_com(sstate.refs.p_WCoM_desired)
-        src = _Latch(replay.frame(0))
+        src = self.latch.initial(replay.frame(0))
         src_frames = src.frames  # what the mapper reads: the previous latch's
-        src.step(replay, 0.0)
-        rstate, sstate = self._map(rstate, sstate, src_frames, 0.0)
+        src = latch(0.0, src)
+        rstate, sstate = mapper_tick(rstate, sstate, src_frames, 0.0)
         self._controller_init(q)
         m_state = self._com_state(cmd[32:])
         zs = self.zmp.initialize(CorrectorState(), p_planned, m_state)
         counters = [0, 0]  # held ticks, levels handed to Clarabel
         status = np.zeros(2 * L + 3)
         A["mapper_rejections"] = np.zeros((n, len(rstate.rejections)))
-        self._record(0, q, cmd, rstate, sstate, p_planned, zs, status, src, timeout, 0.0)
+        self._record(0, q, cmd, rstate, sstate, p_planned, zs, status, src, 0.0)
         A["p_WCoM"][0] = kin.com_position()
 
         for k in range(K):
@@ -395,9 +357,9 @@ class _Loop:
             # unrestricted: source, mapper (the previous latch's samples),
             # support phases (the mapper's previous CoM), monitor (q_k)
             src_frames = src.frames
-            src.step(replay, t)
+            src = latch(t, src)
             p_planned = double_support_com(sstate.refs.p_WCoM_desired)
-            rstate, sstate = self._map(rstate, sstate, src_frames, t)
+            rstate, sstate = mapper_tick(rstate, sstate, src_frames, t)
             w1 = time.perf_counter()
             kin.set_positions(q)
             m_state = self._com_state(cmd[32:])
@@ -416,7 +378,7 @@ class _Loop:
                 zs_prev.p_WCoM, zs_prev.v_WCoM, counters)
             w3 = time.perf_counter()
             A["tick_cpu_ms"][k] = (time.thread_time() - c0) * 1e3
-            self._record(k + 1, q, cmd, rstate, sstate, p_planned, zs, status, src, timeout,
+            self._record(k + 1, q, cmd, rstate, sstate, p_planned, zs, status, src,
                          (k + 1) * T)  # the row's time, when the loggers read it
             A["mapper_ms"][k] = (w1 - w0) * 1e3
             A["zmp_ms"][k] = (w2 - w1) * 1e3
@@ -431,8 +393,8 @@ class _Loop:
         A["frames"] = np.array(m.num_samples)
         return A
 
-    def _record(self, j: int, q, cmd, rstate, sstate, p_planned, zs, status, src: _Latch,
-                timeout: float, now: float) -> None:
+    def _record(self, j: int, q, cmd, rstate, sstate, p_planned, zs, status,
+                src: LatchedSample, now: float) -> None:
         A = self._A
         o, refs = rstate.output, sstate.refs
         A["q"][j] = q
@@ -458,7 +420,7 @@ class _Loop:
         A["zmp_status"][j] = (float(zs.constraint_active), float(zs.solve_ok),
                               float(zs.fallback_count), zs.solve_time_ms)
         A["controller_status"][j] = status
-        A["source_status"][j] = (src.age, 1.0 if src.age <= timeout else 0.0, float(src.index))
+        A["source_status"][j] = (src.age_s, 1.0 if src.fresh else 0.0, float(src.index))
 
 
 # ---------------------------------------------------------------- run folder

@@ -28,7 +28,8 @@ from pydrake.systems.framework import EventStatus
 
 from ..errors import ConfigError
 from ..retargeting.mapper import INPUT_BLENDS, INPUT_HELD_WEIGHT, INPUT_HOLDS, INPUT_MODE
-from ..retargeting.retargeter import BLEND, HOLD, REJECTION_REASONS, SMOOTHER_MODE_NAMES
+from ..retargeting.checks import REJECTION_REASONS
+from ..retargeting.smoother import BLEND, HOLD, SMOOTHER_MODE_NAMES
 
 
 @dataclass

@@ -15,9 +15,12 @@ Output ports
   `timeout_s`; sample_index is the motion index (replay) or the stream's
   sample counter (live), -1 before any sample.
 
-The sample is latched into abstract state by a periodic unrestricted update
-every `period_s` (and at initialisation), so both outputs are consistent
-within a tick and nothing is recomputed per Eval. Live mode latches
+The sample is latched into abstract state (a `LatchedSample`) by a periodic
+unrestricted update every `period_s` (and at initialisation), so both
+outputs are consistent within a tick and nothing is recomputed per Eval.
+The replay latch is the plain class `ReplayLatch` (previous LatchedSample
+and time in, the next one out), which the kinematic fast path
+(app/kinematic.py) calls too. Live mode latches
 `latch_lead_s` before each multiple of the period: a consumer ticking on the
 multiples (the mapper) then maps a sample in the same tick, not one later.
 
@@ -43,9 +46,13 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
+from ..errors import ConfigError
 from .model import HumanFrame, HumanMotion
 from .protocol import DEFAULT_PORT
 from .udp import DRAIN_MODES, MvnReceiver
+
+__all__ = ["MODES", "STATUS_FRESH", "STATUS_SAMPLE_AGE", "STATUS_SAMPLE_INDEX", "STATUS_SIZE",
+           "LatchedSample", "MvnSource", "MvnSourceConfig", "ReplayLatch"]
 
 STATUS_SAMPLE_AGE = 0
 STATUS_FRESH = 1
@@ -87,32 +94,83 @@ class MvnSourceConfig:
     receiver_drain: str = "reader"
 
     def validate(self) -> None:
+        """Raise ConfigError naming the first bad field."""
         if self.mode not in MODES:
-            raise ValueError(f"MvnSourceConfig.mode must be one of {MODES}, got {self.mode!r}")
+            raise ConfigError(f"MvnSourceConfig.mode must be one of {MODES}, got {self.mode!r}")
         if not (self.timeout_s > 0 and math.isfinite(self.timeout_s)):
-            raise ValueError(f"MvnSourceConfig.timeout_s must be > 0, got {self.timeout_s}")
+            raise ConfigError(f"MvnSourceConfig.timeout_s must be > 0, got {self.timeout_s}")
         if not (self.period_s > 0 and math.isfinite(self.period_s)):
-            raise ValueError(f"MvnSourceConfig.period_s must be > 0, got {self.period_s}")
+            raise ConfigError(f"MvnSourceConfig.period_s must be > 0, got {self.period_s}")
         if not (0.0 <= self.latch_lead_s < self.period_s):
-            raise ValueError(f"MvnSourceConfig.latch_lead_s must be in [0, period_s), got "
+            raise ConfigError(f"MvnSourceConfig.latch_lead_s must be in [0, period_s), got "
                              f"{self.latch_lead_s}")
         if self.receiver_drain not in DRAIN_MODES:
-            raise ValueError(f"MvnSourceConfig.receiver_drain must be one of {DRAIN_MODES}, "
+            raise ConfigError(f"MvnSourceConfig.receiver_drain must be one of {DRAIN_MODES}, "
                              f"got {self.receiver_drain!r}")
 
 
 @dataclass(frozen=True)
-class _Latched:
+class LatchedSample:
+    """What a latch holds (immutable).
+
+    frame: the latched sample (None before any, live). age_s: its age when
+    latched [s] (+inf before any sample). index: its motion index (replay)
+    or the stream's sample counter (live), -1 before any. fresh: age_s <=
+    the source's timeout_s. frames: the samples new at this latch, oldest
+    first. cursor: replay, the last motion index delivered; live, the
+    receiver's sequence number.
+    """
+
     frame: Optional[HumanFrame]
     age_s: float
     index: int
     fresh: bool
-    frames: tuple = ()  # the samples new at this latch, oldest first
-    cursor: int = -1  # replay: last motion index delivered; live: receiver sequence
+    frames: tuple = ()
+    cursor: int = -1
 
-    def __deepcopy__(self, memo) -> "_Latched":
+    def __deepcopy__(self, memo) -> "LatchedSample":
         # immutable: Drake's per-update copy of the abstract state may share it
         return self
+
+
+class ReplayLatch:
+    """The replay latch: a zero-order hold on simulation time.
+
+    `latch(t, previous)` at simulation time t [s] latches the motion's
+    sample at t_0 + t (t_0 its first time stamp), aged t_0 + t minus its
+    time stamp (so the source goes stale timeout_s [s] after the recording
+    ends), with the samples new since `previous` (the indices after its
+    cursor up to the latched one; those a `motion.faults.FaultyMotion` lost
+    or dropped are never delivered). The same index again delivers nothing
+    new and keeps the frame. `initial(frame)` is the state before the first
+    latch.
+    """
+
+    def __init__(self, motion: HumanMotion, timeout_s: float) -> None:
+        self.motion = motion
+        self.timeout_s = timeout_s
+
+    def initial(self, frame: Optional[HumanFrame] = None) -> LatchedSample:
+        """Before any latch: `frame` (default: the motion's first sample),
+        never fresh, nothing delivered."""
+        return LatchedSample(self.motion.frame(0) if frame is None else frame, math.inf, -1,
+                             False)
+
+    def latch(self, t: float, previous: LatchedSample) -> LatchedSample:
+        """The latch at simulation time t [s] after `previous`."""
+        m = self.motion
+        timeout = self.timeout_s
+        tm = float(m.t[0]) + t
+        i = m.index_at(tm)
+        age = max(0.0, tm - float(m.t[i]))
+        if i == previous.index and previous.frame is not None:
+            return LatchedSample(previous.frame, age, i, age <= timeout, (), previous.cursor)
+        delivered = getattr(m, "delivered", None)  # a FaultyMotion's
+        new = [k for k in range(previous.cursor + 1, i + 1)
+               if delivered is None or delivered[k]]
+        frames = tuple(m.frame(k) for k in new)
+        frame = frames[-1] if new and new[-1] == i else m.frame(i)
+        return LatchedSample(frame, age, i, age <= timeout, frames, max(i, previous.cursor))
 
 
 class MvnSource(LeafSystem):
@@ -135,9 +193,11 @@ class MvnSource(LeafSystem):
         self._motion = motion
         self._receiver = receiver
         self._owns_receiver = False
+        self._replay: Optional[ReplayLatch] = None
         if config.mode == "replay":
             if motion is None:
                 raise ValueError("MvnSource in replay mode needs a motion")
+            self._replay = ReplayLatch(motion, config.timeout_s)
             if initial_frame is None:
                 initial_frame = motion.frame(0)
         else:
@@ -146,8 +206,8 @@ class MvnSource(LeafSystem):
                                              drain=config.receiver_drain)
                 self._owns_receiver = True
                 self._receiver.start()
-        self._initial = _Latched(initial_frame, math.inf, -1, False,
-                                 cursor=-1 if config.mode == "replay" else 0)
+        self._initial = LatchedSample(initial_frame, math.inf, -1, False,
+                                      cursor=-1 if config.mode == "replay" else 0)
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(self._initial))
         ticket = {self.abstract_state_ticket(self._state_index)}
         self.DeclareAbstractOutputPort(
@@ -174,34 +234,22 @@ class MvnSource(LeafSystem):
             self._receiver.stop()
 
     # -- the latch
-    def _sample(self, t: float, previous: "_Latched") -> "_Latched":
-        timeout = self.config.timeout_s
-        if self._motion is not None and self.config.mode == "replay":
-            m = self._motion
-            tm = float(m.t[0]) + t
-            i = m.index_at(tm)
-            age = max(0.0, tm - float(m.t[i]))
-            if i == previous.index and previous.frame is not None:
-                return _Latched(previous.frame, age, i, age <= timeout, (), previous.cursor)
-            delivered = getattr(m, "delivered", None)  # a FaultyMotion's
-            new = [k for k in range(previous.cursor + 1, i + 1)
-                   if delivered is None or delivered[k]]
-            frames = tuple(m.frame(k) for k in new)
-            frame = frames[-1] if new and new[-1] == i else m.frame(i)
-            return _Latched(frame, age, i, age <= timeout, frames, max(i, previous.cursor))
+    def _sample(self, t: float, previous: LatchedSample) -> LatchedSample:
+        if self._replay is not None:
+            return self._replay.latch(t, previous)
         new, cursor = self._receiver.samples_after(previous.cursor)
         sample = self._receiver.latest()
         if sample is None:
             return self._initial
         age = time.monotonic() - sample.arrival_time
-        return _Latched(sample.frame, age, sample.sample_counter, age <= timeout,
-                        tuple(s.frame for s in new), cursor)
+        return LatchedSample(sample.frame, age, sample.sample_counter,
+                             age <= self.config.timeout_s, tuple(s.frame for s in new), cursor)
 
     def _latch(self, context: Context, state: State) -> None:
         state.get_mutable_abstract_state(self._state_index).set_value(
             self._sample(context.get_time(), self._latched(context)))
 
-    def _latched(self, context: Context) -> "_Latched":
+    def _latched(self, context: Context) -> LatchedSample:
         return context.get_abstract_state(self._state_index).get_value()
 
     def _calc_frame(self, context: Context, output: AbstractValue) -> None:

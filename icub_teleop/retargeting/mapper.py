@@ -1,6 +1,8 @@
 """RetargetingMapper: the human frame -> the references the controller tracks
-(paper §IV-A to §IV-C), as a Drake LeafSystem around retargeting.Retargeter
-and retargeting.ReferenceSmoother.
+(paper §IV-A to §IV-C), as a Drake LeafSystem around `MapperTick`: the
+Retargeter (retargeter.py) on every new sample, then the ReferenceSmoother
+(smoother.py). The kinematic fast path (app/kinematic.py) calls the same
+MapperTick, so the two cannot drift apart.
 
 Input ports
 - `human_frames` (abstract, tuple of HumanFrame): every sample the source
@@ -30,7 +32,7 @@ Output ports (all read the latched state; nothing is recomputed per Eval)
   (22 joints x (x, y, z)), for logs.
 - `status` (3): [frames mapped, frames rejected, human start set (1/0)].
 - `rejections` (len(REJECTION_REASONS)): rejected frames per reason
-  (retargeting.REJECTION_REASONS order).
+  (checks.REJECTION_REASONS order).
 - `input_status` (5): [smoother mode (0 track, 1 hold, 2 blend, 3 wait),
   weight of the held references (1 holding, 1 -> 0 blending, 0 tracking),
   time since the last good sample [s] (inf before one), interruptions,
@@ -47,7 +49,8 @@ mapper (no human start given) also blends its first sample in and scales
 the rates by the measured stream-to-simulation clock ratio.
 
 The states (the Retargeter's RetargetingState and the SmootherState,
-abstract) are updated by a periodic unrestricted update every
+abstract) are updated by `MapperTick.tick` (map the new samples in order,
+then smooth) in a periodic unrestricted update every
 `config.period_s` (default 4 ms) and at initialization (and on
 ExecuteForcedEvents); unrestricted because they hold the human start and the
 contact detector's memory, not only numbers. A new frame is mapped once (a
@@ -63,18 +66,15 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from ..motion.model import HumanMotion
-from .retargeter import (
-    NUM_HUMAN_Q,
-    REJECTION_REASONS,
-    HumanStart,
-    JointMap,
-    ReferenceSmoother,
-    Retargeter,
-    RetargetingConfig,
-    RetargetingState,
-    RobotTargets,
-    SmootherState,
-)
+from .checks import REJECTION_REASONS
+from .joint_map import NUM_HUMAN_Q, JointMap
+from .retargeter import Retargeter, RetargetingConfig, RetargetingState
+from .smoother import ReferenceSmoother, SmootherState
+from .targets import HumanStart, RobotTargets
+
+__all__ = ["MapperTick", "RetargetingMapper", "STATUS_FRAMES_MAPPED", "STATUS_FRAMES_REJECTED",
+           "STATUS_STARTED", "INPUT_MODE", "INPUT_HELD_WEIGHT", "INPUT_SINCE_GOOD_S",
+           "INPUT_HOLDS", "INPUT_BLENDS", "INPUT_STATUS_SIZE"]
 
 STATUS_FRAMES_MAPPED = 0
 STATUS_FRAMES_REJECTED = 1
@@ -82,6 +82,79 @@ STATUS_STARTED = 2
 # input_status layout
 INPUT_MODE, INPUT_HELD_WEIGHT, INPUT_SINCE_GOOD_S, INPUT_HOLDS, INPUT_BLENDS = range(5)
 INPUT_STATUS_SIZE = 5
+
+
+def _human_start(motion: Optional[HumanMotion], config: RetargetingConfig
+                 ) -> Optional[HumanStart]:
+    """A recording's start (config.human_start); None for a live stream."""
+    return None if motion is None else HumanStart.from_motion(motion, config.human_start)
+
+
+class MapperTick:
+    """The mapper's update, one tick: `tick(state, smoother_state, frames,
+    now)` maps the samples new since the last tick in order
+    (Retargeter.step: each checked against the one before, counted when
+    rejected), then smooths the latest references (ReferenceSmoother.tick:
+    first-order hold, hold on interrupted input, blend back in).
+    RetargetingMapper runs it in its periodic update; the kinematic fast path
+    calls it directly.
+
+    robot, config, human_start, joint_map: as RetargetingMapper. A live
+    mapper (human_start None) blends its first sample in and scales the
+    rates by the measured stream-to-simulation clock ratio.
+    """
+
+    def __init__(self, robot: RobotTargets, config: Optional[RetargetingConfig] = None,
+                 human_start: Optional[HumanStart] = None,
+                 joint_map: Optional[JointMap] = None) -> None:
+        self.retargeter = Retargeter(robot, config, joint_map, human_start)
+        self.config = cfg = self.retargeter.config
+        live = human_start is None  # a stream: no calibration, its own clock
+        self.smoother = ReferenceSmoother(robot.q_lower, robot.q_upper, cfg.rate_decay_s,
+                                          cfg.blend_s, math.radians(cfg.checks.max_joint_step_deg),
+                                          clock_compensation=live, v_limit=robot.v_limit)
+
+    @staticmethod
+    def for_motion(robot: RobotTargets, motion: Optional[HumanMotion],
+                   config: Optional[RetargetingConfig] = None,
+                   joint_map: Optional[JointMap] = None) -> "MapperTick":
+        """The tick for a recording (its start from config.human_start), or
+        for a live stream when motion is None."""
+        cfg = config or RetargetingConfig()
+        return MapperTick(robot, cfg, _human_start(motion, cfg), joint_map)
+
+    def initial_state(self) -> tuple[RetargetingState, SmootherState]:
+        """The states before the first tick (the robot's start references)."""
+        initial = self.retargeter.initial_state()
+        return initial, self.smoother.initial_state(initial.output)
+
+    def hold_after_s(self, state: RetargetingState) -> float:
+        """No good sample for this long [s]: the references hold."""
+        cfg = self.config
+        interval = state.frame_interval_s
+        return max(cfg.rate_hold_s,
+                   cfg.hold_after_frames * interval if math.isfinite(interval) else 0.0)
+
+    def tick(self, state: RetargetingState, smoother_state: SmootherState, frames,
+             now: float) -> tuple[RetargetingState, SmootherState]:
+        """One tick at time now [s] on the samples new since the last one
+        (oldest first): (the RetargetingState after mapping them, the
+        SmootherState with the references to send). The RetargetingState
+        returned is `state` itself when no sample was new."""
+        new = state
+        resumed = False
+        for frame in frames:
+            before = new
+            new = self.retargeter.step(new, frame, now)
+            if new.frames_mapped != before.frames_mapped and before.rejected_since_good > 0:
+                resumed = True
+        t_good = new.good_now if math.isfinite(new.good_now) else -math.inf
+        frame_t = float(new.last_good.t) if new.last_good is not None else math.nan
+        smoothed = self.smoother.tick(smoother_state, now, new.output, t_good,
+                                      self.hold_after_s(new), resumed,
+                                      blend_first=self.retargeter.human_start is None,
+                                      frame_t=frame_t)
+        return new, smoothed
 
 
 class RetargetingMapper(LeafSystem):
@@ -102,18 +175,15 @@ class RetargetingMapper(LeafSystem):
                  human_start: Optional[HumanStart] = None,
                  joint_map: Optional[JointMap] = None) -> None:
         LeafSystem.__init__(self)
-        self.retargeter = Retargeter(robot, config, joint_map, human_start)
-        self.config = cfg = self.retargeter.config
-        live = human_start is None  # a stream: no calibration, its own clock
-        self.smoother = ReferenceSmoother(robot.q_lower, robot.q_upper, cfg.rate_decay_s,
-                                          cfg.blend_s, math.radians(cfg.checks.max_joint_step_deg),
-                                          clock_compensation=live, v_limit=robot.v_limit)
+        self.mapper_tick = MapperTick(robot, config, human_start, joint_map)
+        self.retargeter = self.mapper_tick.retargeter
+        self.smoother = self.mapper_tick.smoother
+        self.config = cfg = self.mapper_tick.config
         self._frame_port = self.DeclareAbstractInputPort("human_frame", AbstractValue.Make(None))
         self._frames_port = self.DeclareAbstractInputPort("human_frames", AbstractValue.Make(()))
-        initial = self.retargeter.initial_state()
+        initial, initial_smoother = self.mapper_tick.initial_state()
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
-        self._smoother_index = self.DeclareAbstractState(
-            AbstractValue.Make(self.smoother.initial_state(initial.output)))
+        self._smoother_index = self.DeclareAbstractState(AbstractValue.Make(initial_smoother))
         n = len(robot.q_start)
         ticket = {self.abstract_state_ticket(self._state_index)}
         for name, size, calc in (
@@ -147,8 +217,7 @@ class RetargetingMapper(LeafSystem):
         """A mapper for a recording (its start from config.human_start), or
         for a live stream when motion is None."""
         cfg = config or RetargetingConfig()
-        start = None if motion is None else HumanStart.from_motion(motion, cfg.human_start)
-        return RetargetingMapper(robot, cfg, start, joint_map)
+        return RetargetingMapper(robot, cfg, _human_start(motion, cfg), joint_map)
 
     def state(self, context: Context) -> RetargetingState:
         """The latched RetargetingState (counters, last rejection reason...)."""
@@ -172,10 +241,7 @@ class RetargetingMapper(LeafSystem):
 
     def hold_after_s(self, state: RetargetingState) -> float:
         """No good sample for this long [s]: the references hold."""
-        cfg = self.config
-        interval = state.frame_interval_s
-        return max(cfg.rate_hold_s,
-                   cfg.hold_after_frames * interval if math.isfinite(interval) else 0.0)
+        return self.mapper_tick.hold_after_s(state)
 
     def _frames(self, context: Context) -> tuple:
         if self._frames_port.HasValue(context):
@@ -186,25 +252,9 @@ class RetargetingMapper(LeafSystem):
         return ()
 
     def _update(self, context: Context, state: State) -> None:
-        now = context.get_time()
-        current = new = self.state(context)
-        resumed = False
-        for frame in self._frames(context):
-            before = new
-            new = self.retargeter.step(new, frame, now)
-            if new.frames_mapped != before.frames_mapped and before.rejected_since_good > 0:
-                resumed = True
+        current = self.state(context)
+        new, smoothed = self.mapper_tick.tick(current, self.smoother_state(context),
+                                              self._frames(context), context.get_time())
         if new is not current:
             state.get_mutable_abstract_state(self._state_index).set_value(new)
-        t_good = new.good_now if math.isfinite(new.good_now) else -math.inf
-        frame_t = float(new.last_good.t) if new.last_good is not None else math.nan
-        smoothed = self.smoother.tick(self.smoother_state(context), now, new.output, t_good,
-                                      self.hold_after_s(new), resumed,
-                                      blend_first=self.retargeter.human_start is None,
-                                      frame_t=frame_t)
         state.get_mutable_abstract_state(self._smoother_index).set_value(smoothed)
-
-
-__all__ = ["RetargetingMapper", "STATUS_FRAMES_MAPPED", "STATUS_FRAMES_REJECTED",
-           "STATUS_STARTED", "INPUT_MODE", "INPUT_HELD_WEIGHT", "INPUT_SINCE_GOOD_S",
-           "INPUT_HOLDS", "INPUT_BLENDS", "INPUT_STATUS_SIZE"]
