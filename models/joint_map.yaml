@@ -1,4 +1,4 @@
-# Human (Xsens MVN) -> iCub joint map, read by icub_teleop.retargeting.retargeter.load_joint_map
+# Human (Xsens MVN) -> iCub joint map, read by icub_teleop.retargeting.joint_map.load_joint_map
 # (typed: JointMapConfig). Eq. (2)-(3) of the paper, per iCub joint j:
 #   q_R[j] = q_start_R[j] + sum over sources of sign * wrap(q_H - q_start_H)[joint.axis]
 # MVN joint angles (x, y, z) as in icub_teleop/motion/joint_angles.py: x ~ abduction /
@@ -16,10 +16,10 @@
 # at the start posture) the same way in the world, and flipping any sign below makes
 # a case fail (test_every_sign_of_the_map_is_tested).
 #
-# Starting point: the reference map of ../shared/DESIGN.md §5 (the Inria 2018
-# code). All its torso, neck, shoulder, elbow and leg entries pass unchanged,
-# hip_roll included (its URDF *range* is mirrored, not its axis: models/icub.yaml).
-# The three wrist entries did not, and are changed here (see the arm section).
+# The torso, neck, shoulder, elbow and leg entries are those of the reference map
+# of ../shared/DESIGN.md §5 (the original Inria code), hip_roll included (its URDF
+# *range* is mirrored, not its axis: models/icub.yaml). The three wrist entries
+# differ from it (see the arm section).
 joints:
   # --- torso: sums over the lumbar/thoracic joints, as in the paper --------------
   torso_pitch:      # + = bend forward
@@ -58,11 +58,11 @@ joints:
   # shoulder_pitch + = arm backward; shoulder_roll + = abduction; shoulder_yaw + =
   # internal rotation; elbow + = flexion (both sides).
   #
-  # Wrists, changed from the reference map (which had wrist_prosup = Wrist.y,
-  # wrist_pitch = -Wrist.x, wrist_yaw = -Wrist.z, and failed the direction tests:
-  # MVN wrist flexion moved the robot hand forward instead of towards the palm).
-  # In real MVN data the N-pose has the forearms pronated: jElbow.y ~ +90 deg in
-  # every real take (test_retargeting_real.py::test_real_npose_forearms_are_pronated),
+  # Wrists. The reference map's wrist_prosup = Wrist.y, wrist_pitch = -Wrist.x,
+  # wrist_yaw = -Wrist.z fail the direction tests (MVN wrist flexion would move the
+  # robot hand forward instead of towards the palm). In real MVN data the N-pose
+  # has the forearms pronated: jElbow.y ~ +90 deg in every real take
+  # (test_retargeting_real.py::test_real_npose_forearms_are_pronated),
   # the forearm and hand frames turned 90 deg about the arm, so the wrist's MVN
   # flexion axis points forward there (checked on the MVNX export:
   # test_real_mvnx_forearm_frames_have_the_wrist_flexion_axis_forward) and
@@ -90,16 +90,16 @@ joints:
     stack: true
     sources:
     - {joint: jLeftElbow, axis: z, sign: 1}
-  l_wrist_prosup:   # changed: + jLeftElbow.y
+  l_wrist_prosup:   # reference map: jLeftWrist.y alone
     stack: true
     sources:
     - {joint: jLeftElbow, axis: y, sign: 1}
     - {joint: jLeftWrist, axis: y, sign: 1}
-  l_wrist_pitch:    # changed: was -jLeftWrist.x
+  l_wrist_pitch:    # reference map: -jLeftWrist.x
     stack: true
     sources:
     - {joint: jLeftWrist, axis: z, sign: 1}
-  l_wrist_yaw:      # changed: was -jLeftWrist.z
+  l_wrist_yaw:      # reference map: -jLeftWrist.z
     stack: true
     sources:
     - {joint: jLeftWrist, axis: x, sign: -1}
@@ -119,16 +119,16 @@ joints:
     stack: true
     sources:
     - {joint: jRightElbow, axis: z, sign: 1}
-  r_wrist_prosup:   # changed: + jRightElbow.y
+  r_wrist_prosup:   # reference map: jRightWrist.y alone
     stack: true
     sources:
     - {joint: jRightElbow, axis: y, sign: 1}
     - {joint: jRightWrist, axis: y, sign: 1}
-  r_wrist_pitch:    # changed: was -jRightWrist.x
+  r_wrist_pitch:    # reference map: -jRightWrist.x
     stack: true
     sources:
     - {joint: jRightWrist, axis: z, sign: 1}
-  r_wrist_yaw:      # changed: was -jRightWrist.z
+  r_wrist_yaw:      # reference map: -jRightWrist.z
     stack: true
     sources:
     - {joint: jRightWrist, axis: x, sign: -1}

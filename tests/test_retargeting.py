@@ -18,7 +18,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from icub_teleop.errors import ConfigError, JointMapError
+from icub_teleop.errors import ConfigError, JointMapError, MotionDataError
 from icub_teleop.geometry import polygon
 from icub_teleop.geometry.rotations import matrix_to_quat, rot_y, rot_z
 from icub_teleop.motion.model import (
@@ -29,7 +29,8 @@ from icub_teleop.motion.model import (
     HumanFrame,
     HumanMotion,
 )
-from icub_teleop.motion.source import MvnSource, MvnSourceConfig
+from icub_teleop.motion.faults import apply_replay_faults
+from icub_teleop.motion.source import MvnSource, MvnSourceConfig, ReplayLatch
 from icub_teleop.motion.synthetic import Skeleton, make_motion
 from icub_teleop.retargeting import (
     DOUBLE_SUPPORT,
@@ -39,6 +40,7 @@ from icub_teleop.retargeting import (
     ContactConfig,
     ContactState,
     HumanStart,
+    MapperTick,
     Retargeter,
     RetargetingConfig,
     RetargetingMapper,
@@ -134,6 +136,36 @@ def test_bad_joint_maps_are_rejected_naming_the_file(tmp_path, entry, message):
     with pytest.raises(JointMapError, match=message) as e:
         load_joint_map(path)
     assert str(path) in str(e.value)
+
+
+@pytest.mark.parametrize("text", [None, "joints: [1, 2\n", "joints:\n  neck_pitch: {sources: 3}\n",
+                                  "joints:\n  neck_pitch: {weight: 2}\n"])
+def test_unreadable_joint_maps_are_a_joint_map_error_naming_the_file(tmp_path, text):
+    path = tmp_path / "map.yaml"  # None: the file does not exist
+    if text is not None:
+        path.write_text(text)
+    with pytest.raises(JointMapError) as e:
+        load_joint_map(path)
+    assert str(path) in str(e.value)
+
+
+@pytest.mark.parametrize("text", [None, "period_s: [0.1\n", "perod_s: 0.01\n"])
+def test_unreadable_retargeting_configs_are_a_config_error_naming_the_file(tmp_path, text):
+    path = tmp_path / "retargeting.yaml"
+    if text is not None:
+        path.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        load_retargeting_config(path)
+    assert str(path) in str(e.value)
+
+
+def test_a_frame_that_cannot_be_a_start_is_a_motion_data_error():
+    with pytest.raises(MotionDataError, match="cannot start from this frame"):
+        HumanStart.from_frame(with_positions(NPOSE, p_WCoM=np.full(3, np.nan)))
+    with pytest.raises(MotionDataError, match="pelvis height"):
+        HumanStart.from_frame(NPOSE, pelvis_height=0.05)
+    with pytest.raises(ConfigError, match="human_start"):
+        HumanStart.from_motion(make_motion("n_pose"), "t_pose")
 
 
 def test_retargeting_config_loads_typed_from_yaml(tmp_path):
@@ -613,6 +645,54 @@ def test_mapper_in_a_diagram_with_the_mvn_source(targets):
     assert out["q_desired"][i_tp] > targets.q_start[i_tp] + np.radians(20)
     assert out["status"][2] == 1.0 and out["status"][1] == 0.0
     assert out["contact_mode"][0] == DOUBLE_SUPPORT
+
+
+@pytest.mark.parametrize("live", [False, True])
+def test_the_mapper_system_and_the_plain_tick_give_the_same_states(targets, live):
+    """MvnSource -> RetargetingMapper in a Simulator, and ReplayLatch ->
+    MapperTick driven by hand at the same ticks (the kinematic fast path's
+    way): the same states after every tick, bit for bit, through lost
+    samples, jumps (rejected), a dropout (hold, blend) and, live, a start
+    taken from the stream."""
+    clean = make_motion("grasp")
+    replay = apply_replay_faults(clean, "loss=0.2,jump=0.05,dropout=0.2@1.0,seed=2")
+    cfg = RetargetingConfig()
+    motion = None if live else clean
+    T = cfg.period_s
+    builder = DiagramBuilder()
+    src = builder.AddSystem(MvnSource(MvnSourceConfig(period_s=T), replay))
+    mapper = builder.AddSystem(RetargetingMapper.for_motion(targets, motion, cfg))
+    builder.Connect(src.GetOutputPort("human_frames"), mapper.GetInputPort("human_frames"))
+    sim = Simulator(builder.Build())
+    sim.Initialize()
+    ctx = mapper.GetMyContextFromRoot(sim.get_context())
+
+    tick = MapperTick.for_motion(targets, motion, cfg)
+    latch = ReplayLatch(replay, MvnSourceConfig().timeout_s)
+    rs, ss = tick.initial_state()
+    latched = latch.initial()
+    frames, latched = latched.frames, latch.latch(0.0, latched)  # initialization
+    rs, ss = tick.tick(rs, ss, frames, 0.0)
+
+    def same(k: int) -> None:
+        a, b = mapper.state(ctx), mapper.smoother_state(ctx)
+        assert (a.frames_mapped, a.frames_rejected, a.last_problem) == \
+            (rs.frames_mapped, rs.frames_rejected, rs.last_problem), k
+        assert np.array_equal(a.rejections, rs.rejections)
+        assert repr(a.good_now) == repr(rs.good_now)  # nan before the first good sample
+        for name in ("q_desired", "q_desired_rate", "p_WCoM_desired", "base_ref"):
+            assert np.array_equal(getattr(b.refs, name), getattr(ss.refs, name)), (k, name)
+        assert (b.mode, b.weight, b.holds, b.blends) == (ss.mode, ss.weight, ss.holds, ss.blends)
+
+    same(-1)
+    n = int(2.0 / T)
+    for k in range(n):
+        frames, latched = latched.frames, latch.latch(k * T, latched)
+        rs, ss = tick.tick(rs, ss, frames, k * T)
+        sim.AdvanceTo(k * T + T / 2)  # past the updates at k T
+        same(k)
+    assert rs.frames_rejected > 0 and ss.holds >= 1 and ss.blends >= 1
+    assert rs.frames_mapped > n / 2
 
 
 @pytest.mark.parametrize("period", [0.004, 0.01])
