@@ -103,10 +103,10 @@ class MvnSourceConfig:
             raise ConfigError(f"MvnSourceConfig.period_s must be > 0, got {self.period_s}")
         if not (0.0 <= self.latch_lead_s < self.period_s):
             raise ConfigError(f"MvnSourceConfig.latch_lead_s must be in [0, period_s), got "
-                             f"{self.latch_lead_s}")
+                              f"{self.latch_lead_s}")
         if self.receiver_drain not in DRAIN_MODES:
             raise ConfigError(f"MvnSourceConfig.receiver_drain must be one of {DRAIN_MODES}, "
-                             f"got {self.receiver_drain!r}")
+                              f"got {self.receiver_drain!r}")
 
 
 @dataclass(frozen=True)

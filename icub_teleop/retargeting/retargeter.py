@@ -62,7 +62,9 @@ _TIME_CODE_RESOLUTION_S = 1.0e-3 + 1e-9  # MVN stream header time code: ms
 
 @dataclass
 class RetargetingConfig:
-    """RetargetingMapper settings (yaml_load_typed).
+    """The retargeting settings (yaml_load_typed; the scenario's
+    `retargeting`): the Retargeter's, and the period and hold / blend times
+    of the mapper that runs it (mapper.py, smoother.py).
 
     human_start: "calibration" (q_start_H from the motion's calibration frame
       when it carries joint angles, else its first frame) or "first_frame"
@@ -75,6 +77,8 @@ class RetargetingConfig:
       map's `stack: false`).
     max_position_m: frames with a segment or CoM farther than this from the
       world origin are rejected [m].
+    rate_max_gap_s: q_desired_rate is the finite difference across samples
+      at most this far apart [s]; zero across a longer gap.
     rate_hold_s, hold_after_frames: no new good sample for the longer of
       rate_hold_s [s] and hold_after_frames sample intervals (estimated from
       the samples): the input counts as interrupted and the references hold.
@@ -83,7 +87,8 @@ class RetargetingConfig:
     blend_s: when good samples return after an interruption or rejected
       samples, the references blend from the held ones to the live ones over
       this [s]; 0: they jump.
-    checks: SampleChecks.
+    com, base, contact, checks: ComConfig (eq. 4-7), BaseConfig (eq. 8-11),
+      ContactConfig, SampleChecks.
     """
 
     human_start: str = "calibration"
