@@ -33,7 +33,7 @@ from typing import Optional, Union
 import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 
-from ..errors import ConfigError
+from ..errors import ConfigError, RobotConfigError
 from ..motion.model import SEGMENT_INDEX, HumanFrame, HumanMotion
 from ..records import fast_replace
 from ..robot.icub import GROUPS, JOINT_NAMES, joint_groups
@@ -259,7 +259,8 @@ class Retargeter:
         self._A = self.joint_map.A * self.retargeted[:, None]
         if np.any(robot.q_start < robot.q_lower - 1e-9) \
                 or np.any(robot.q_start > robot.q_upper + 1e-9):
-            raise ConfigError("the robot's start posture is outside its commanded joint range")
+            raise RobotConfigError("the robot's start posture is outside its commanded joint "
+                                   "range")
         self.com = ComMap(robot, cfg.com)  # eq. (4)-(7)
         self.safe_polygon = self.com.safe_polygon
         self.base = BaseMap(robot, cfg.base)  # eq. (8)-(11)
