@@ -40,7 +40,7 @@ Modes
 import math
 import time
 from dataclasses import dataclass
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -109,9 +109,8 @@ class MvnSourceConfig:
                               f"got {self.receiver_drain!r}")
 
 
-@dataclass(frozen=True)
-class LatchedSample:
-    """What a latch holds (immutable).
+class LatchedSample(NamedTuple):
+    """What a latch holds (immutable: a named tuple, made once per latch).
 
     frame: the latched sample (None before any, live). age_s: its age when
     latched [s] (+inf before any sample). index: its motion index (replay)
