@@ -148,6 +148,8 @@ class ReplayLatch:
     def __init__(self, motion: HumanMotion, timeout_s: float) -> None:
         self.motion = motion
         self.timeout_s = timeout_s
+        self._t0 = float(motion.t[0])
+        self._delivered = getattr(motion, "delivered", None)  # a FaultyMotion's
 
     def initial(self, frame: Optional[HumanFrame] = None) -> LatchedSample:
         """Before any latch: `frame` (default: the motion's first sample),
@@ -159,12 +161,12 @@ class ReplayLatch:
         """The latch at simulation time t [s] after `previous`."""
         m = self.motion
         timeout = self.timeout_s
-        tm = float(m.t[0]) + t
+        tm = self._t0 + t
         i = m.index_at(tm)
         age = max(0.0, tm - float(m.t[i]))
         if i == previous.index and previous.frame is not None:
             return LatchedSample(previous.frame, age, i, age <= timeout, (), previous.cursor)
-        delivered = getattr(m, "delivered", None)  # a FaultyMotion's
+        delivered = self._delivered
         new = [k for k in range(previous.cursor + 1, i + 1)
                if delivered is None or delivered[k]]
         frames = tuple(m.frame(k) for k in new)
