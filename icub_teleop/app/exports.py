@@ -51,7 +51,7 @@ from pydrake.common.yaml import yaml_load_typed
 
 from ..balance.monitor import SLICES as BAL
 from ..geometry.rotations import matrix_to_quat, quat_multiply, quat_to_matrix, slerp
-from ..retargeting.retargeter import CONTACT_MODE_NAMES
+from ..retargeting.contact import CONTACT_MODE_NAMES
 from ..robot.icub import JOINT_NAMES, load_robot_config
 from ..robot.station import MakeKinematicPlant
 from .run_folder import atomic_write_bytes
