@@ -183,8 +183,8 @@ def test_cartesian_targets_decay_at_their_gains(model, task, offset):
     cfg = dataclasses.replace(load_controller_config(), stack=f"(lFoot + rFoot) / ({task})")
     ctrl = DifferentialIkController(plant, icub, cfg)
     q0 = plant.GetPositions(plant.CreateDefaultContext())
-    a = ctrl._anchors_at(q0)
-    ref = (a[ctrl._a_com][:2] if task == "com" else a[ctrl._a_base]) + np.array(offset)
+    a = ctrl.ik.anchors_at(q0)
+    ref = (a[ctrl.ik.a_com][:2] if task == "com" else a[ctrl.ik.a_base]) + np.array(offset)
     run = Run(ctrl, plant, **{"p_WCoM_ref" if task == "com" else "base_ref": ref})
     run.tick()
     e0 = np.linalg.norm(_task_errors(ctrl, run.q0, (task,))[task])
@@ -358,9 +358,9 @@ def test_default_config_equals_the_yaml_defaults_for_the_stack():
 def test_anchors_round_trip_the_sole_poses(controller, model):
     plant, _ = model
     q0 = plant.GetPositions(plant.CreateDefaultContext())
-    a = controller._anchors_at(q0)
+    a = controller.ik.anchors_at(q0)
     kin = controller.kin
-    for i, t in enumerate(controller._frames):
+    for i, t in enumerate(controller.ik.frames):
         quat, p = a[7 * i:7 * i + 4], a[7 * i + 4:7 * i + 7]
         R, p_true = kin.frame_pose(t.frame)
         np.testing.assert_allclose(quat_to_matrix(quat, normalize=True), R, atol=1e-12)

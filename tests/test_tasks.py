@@ -1,19 +1,15 @@
-"""IK tasks: Jacobians against finite differences, rotations, joint limits."""
+"""The IK tasks (control.tasks), the kinematics they read (control.kinematics)
+and the joint limits (control.limits): Jacobians against finite
+differences, rotations, joint limits."""
 
 import numpy as np
 import pytest
 from pydrake.math import RollPitchYaw
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from icub_teleop.control.tasks import (
-    BaseTask,
-    ComTask,
-    FramePoseTask,
-    JointLimits,
-    JointReference,
-    PostureTask,
-    RobotKinematics,
-)
+from icub_teleop.control.kinematics import RobotKinematics
+from icub_teleop.control.limits import JointLimits
+from icub_teleop.control.tasks import BaseTask, ComTask, FramePoseTask, JointReference, PostureTask
 from icub_teleop.geometry.rotations import (
     matrix_to_quat,
     quat_exp,

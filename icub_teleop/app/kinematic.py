@@ -5,7 +5,7 @@ no physics and no Drake Simulator.
 diagram (`MakeTeleopDiagram` with `scenario.kinematic`) computes, as a plain
 loop over the controller ticks that calls the pure pieces directly: the
 source's `ReplayLatch`, the mapper's `MapperTick`, `ZmpCorrection.tick`
-and the controller's double-support `HierarchicalQp` on its own kinematics.
+and the controller's `DifferentialIk.tick` (the LeafSystem's own tick).
 Every period of the scenario is set to one tick T (`with_periods`), by
 default the recording's own sample period, so that each tick consumes one
 frame. What it leaves out: the diagram's loggers, the full BalanceMonitor
@@ -25,8 +25,9 @@ then discrete updates, each computed from the state before them):
      soles' corners (held while they move less than 0.1 mm: BalanceMonitor's
      feet polygon);
   5. ZMP corrector: the planned CoM of step 3 on the polygon of step 4;
-  6. controller: the mapper's references of step 2 and the corrector's
-     output of the previous tick; q_{k+1} = q_k (+) v T (open loop).
+  6. controller: DifferentialIk.tick with the mapper's references of step 2
+     and the corrector's output of the previous tick, on the double-support
+     stack (support_stack and feet_offset unconnected: 0 and the anchors).
 Row 0 of every output is the state after initialization (t = 0), row k + 1
 the state after tick k (t = (k + 1) T): the layout of the diagram's loggers
 at log period T. Double support only: `run_kinematic` falls back to the
@@ -62,10 +63,9 @@ from ..balance.correction import CorrectorState, ZmpCorrection
 from ..balance.monitor import BalanceMonitor
 from ..balance.support_planner import double_support_com
 from ..control.controller import DifferentialIkController
-from ..control.tasks import BaseTask, ComTask, FramePoseTask, JointReference, PostureTask
+from ..control.differential_ik import DifferentialIkInputs
 from ..errors import ScenarioError
 from ..geometry import polygon
-from ..geometry.rotations import matrix_to_quat, quat_to_matrix
 from ..motion.edit import shift_motion
 from ..motion.faults import apply_replay_faults
 from ..motion.model import HumanMotion
@@ -207,11 +207,10 @@ class _Loop:
     def __init__(self, setup: KinematicSetup, sc: Scenario, motion: HumanMotion,
                  replay, T: float) -> None:
         self.s, self.sc, self.m, self.replay, self.T = setup, sc, motion, replay, T
-        ctrl = setup.controller
-        self.ctrl = ctrl
-        self.kin = ctrl.kin
+        self.ik = setup.controller.ik  # the controller's tick, run here as in the diagram
+        self.kin = self.ik.kin
         self.icub = setup.icub
-        self.hqp = ctrl.hqp  # the double-support cascade
+        self.hqp = self.ik.hqp  # the double-support cascade
         # the source's replay latch and the mapper's tick, as MvnSource and
         # RetargetingMapper run them
         self.latch = ReplayLatch(replay, sc.mvn_source.timeout_s)
@@ -219,15 +218,6 @@ class _Loop:
                                             setup.joint_map_for(sc))
         self.zmp = ZmpCorrection(sc.zmp)
         self.default_polygon = setup.targets.support
-        stack = set(ctrl._stack_tasks[0]) if hasattr(ctrl, "_stack_tasks") else set(ctrl.tasks)
-        tasks = [t for name, t in ctrl.tasks.items() if name in stack]
-        self.frames = [t for t in tasks if isinstance(t, FramePoseTask)]
-        self.postures = [t for t in tasks if isinstance(t, PostureTask)]
-        self.coms = [t for t in tasks if isinstance(t, ComTask)]
-        self.bases = [t for t in tasks if isinstance(t, BaseTask)]
-        posture_rows = [t.joint_indices for t in self.postures]
-        self.posture_rows = (np.unique(np.concatenate(posture_rows)) if posture_rows
-                             else np.zeros(0, int))
         inst = self.icub.model_instance
         plant = setup.plant
         self.soles = [plant.GetFrameByName(n, inst) for n in self.icub.sole_frame_names]
@@ -252,62 +242,9 @@ class _Loop:
         J = self.kin.com_jacobian()
         return np.concatenate([self.kin.com_position(), J[:, 6:] @ v_joints])
 
-    # ---- the controller (DifferentialIkController._tick, double support)
-    def _controller_init(self, q0: np.ndarray) -> None:
-        """The feet held at their start poses, as the controller's anchors
-        store them (quaternion and position)."""
-        kin = self.kin
-        kin.set_positions(q0)
-        for t in self.frames:
-            R, p = kin.frame_pose(t.frame)
-            t.set_reference(quat_to_matrix(matrix_to_quat(R), normalize=True), p.copy(), np.zeros(6))
-
-    def _controller_tick(self, q: np.ndarray, cmd: np.ndarray, q_des, qd_des, base_ref,
-                         zmp_p, zmp_v, counters: list):
-        """One tick from q with the references; returns (q_next, cmd, status, res)."""
-        ctrl, kin, icub = self.ctrl, self.kin, self.icub
-        L, n = ctrl.num_levels, self.hqp.num_levels
-        t0 = time.perf_counter()
-        rows = self.posture_rows
-        ok_refs = (np.isfinite(q_des[rows]).all() and np.isfinite(qd_des[rows]).all()
-                   and np.isfinite(zmp_p).all() and np.isfinite(zmp_v).all()
-                   and np.isfinite(base_ref).all() and np.isfinite(q).all())
-        res, solved = None, False
-        ok, residual = np.ones(L), np.zeros(L)
-        if ok_refs:
-            shared = JointReference(q_des, qd_des)  # as the controller sets them
-            for t in self.postures:
-                t.set_shared_reference(shared)
-            for t in self.coms:
-                t.set_reference(zmp_p, zmp_v)
-            for t in self.bases:
-                t.set_reference(base_ref)
-            lo, hi = ctrl.limits.velocity_bounds(kin.joint_positions(), self.T)
-            res = self.hqp.solve(kin, lo, hi)
-            ok[:n], residual[:n] = res.ok.astype(float), res.residual
-            solved = res.success
-            counters[1] += int(res.fallback.sum())
-        else:
-            ok[:], residual[:] = 0.0, np.nan
-        if solved:
-            v = res.v
-            q_next = kin.integrate(q, v, self.T)
-            # np.clip as minimum(maximum()) (the controller's own arithmetic)
-            q_cmd = np.minimum(np.maximum(q_next[kin.joint_q_index], icub.q_lower), icub.q_upper)
-            v_cmd = (np.minimum(np.maximum(v[6:], -icub.v_limit), icub.v_limit)
-                     if ctrl.config.velocity_feedforward else np.zeros(32))
-            new_cmd = np.concatenate([q_cmd, v_cmd])
-        else:
-            counters[0] += 1
-            q_next = q.copy()
-            new_cmd = np.concatenate([cmd[:32], np.zeros(32)])
-        tick_ms = (time.perf_counter() - t0) * 1e3
-        status = np.concatenate([ok, residual, [tick_ms, counters[0], counters[1]]])
-        return q_next, new_cmd, status, res
-
     def run(self, K: int) -> dict[str, np.ndarray]:
         sc, T, kin = self.sc, self.T, self.kin
-        L = self.ctrl.num_levels
+        L = self.ik.num_levels
         nq = self.s.plant.num_positions()
         n = K + 1
         A = self._A = {
@@ -331,8 +268,10 @@ class _Loop:
         # ---- initialization: unrestricted events, then discrete ones, each
         # from the state before them (Simulator.Initialize)
         q = self.s.plant.GetPositions(self.s.plant.CreateDefaultContext()).copy()
-        cmd = np.concatenate([np.clip(q[kin.joint_q_index], self.icub.q_lower,
-                                      self.icub.q_upper), np.zeros(32)])
+        ik = self.ik
+        ctrl_state = ik.initial_state(q)  # the controller's initialization at q
+        q, cmd, status = ctrl_state.q, ctrl_state.command, ctrl_state.status
+        ctrl_in = DifferentialIkInputs()
         mapper_tick, latch = self.mapper.tick, self.latch.latch
         rstate, sstate = self.mapper.initial_state()
         # the support phases in DOUBLE: the mapper's CoM, one tick behind
@@ -341,11 +280,8 @@ class _Loop:
         src_frames = src.frames  # what the mapper reads: the previous latch's
         src = latch(0.0, src)
         rstate, sstate = mapper_tick(rstate, sstate, src_frames, 0.0)
-        self._controller_init(q)
         m_state = self._com_state(cmd[32:])
         zs = self.zmp.initialize(CorrectorState(), p_planned, m_state)
-        counters = [0, 0]  # held ticks, levels handed to Clarabel
-        status = np.zeros(2 * L + 3)
         A["mapper_rejections"] = np.zeros((n, len(rstate.rejections)))
         self._record(0, q, cmd, rstate, sstate, p_planned, zs, status, src, 0.0)
         A["p_WCoM"][0] = kin.com_position()
@@ -373,9 +309,11 @@ class _Loop:
             zs = self.zmp.tick(zs, p_planned, m_state, poly)
             w2 = time.perf_counter()
             refs = sstate.refs
-            q, cmd, status, res = self._controller_tick(
-                q, cmd, refs.q_desired, refs.q_desired_rate, refs.base_ref,
-                zs_prev.p_WCoM, zs_prev.v_WCoM, counters)
+            ctrl_in.q_desired, ctrl_in.q_desired_rate = refs.q_desired, refs.q_desired_rate
+            ctrl_in.base_ref = refs.base_ref
+            ctrl_in.p_WCoM_ref, ctrl_in.v_WCoM_ref = zs_prev.p_WCoM, zs_prev.v_WCoM
+            ctrl_state, res = ik.tick(ctrl_state, ctrl_in, t)
+            q, cmd, status = ctrl_state.q, ctrl_state.command, ctrl_state.status
             w3 = time.perf_counter()
             A["tick_cpu_ms"][k] = (time.thread_time() - c0) * 1e3
             self._record(k + 1, q, cmd, rstate, sstate, p_planned, zs, status, src,
