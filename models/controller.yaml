@@ -16,31 +16,31 @@ period_s: 0.004
 # sat back over its heels and fell (README, "The paper's experiments").
 # Balance first, then mimicry of the base.
 stack: "(lFoot + rFoot + head) / com / (base + torso + lArm + rArm)"
-# Single support (issue 10), per stance side; the support phase manager
-# (icub_teleop/support_phase.py) picks the stack. The stance foot keeps its
-# contact task; the swing sole gets a hard swing task: flat, above its contact
-# pose by the lift of the retargeted leg (the human's hip/knee/ankle in
-# q_desired, at least a clearance; support_phase.py). The CoM keeps its own
-# level: balance first. With `rows: [rx, ry, z]` on the swing tasks and
+# Single support, per stance side; the support phase manager
+# (icub_teleop/balance/support_phase.py) picks the stack. The stance foot
+# keeps its contact task; the swing sole gets a hard swing task: flat,
+# above its contact pose by the lift of the retargeted leg (the human's
+# hip/knee/ankle in q_desired, at least a clearance; support_phase.py). The
+# CoM keeps its own level: balance first. With `rows: [rx, ry, z]` on the swing tasks and
 # `+ rLeg` (`+ lLeg`) on the last level, the swing leg's posture would follow
 # the operator's in x, y and yaw too; not the default: the operator's leg
-# moved the robot's foot sideways at up to 10 cm/s, whose reaction pushed the
-# ZMP 2 cm out of the stance sole (README, "Single support").
+# then moves the robot's foot sideways, and the reaction pushes the ZMP out
+# of the stance sole (README, "Single support").
 single_support_stacks:
   left: "(lFoot + rSwing + head) / com / (base + torso + lArm + rArm)"
   right: "(rFoot + lSwing + head) / com / (base + torso + lArm + rArm)"
 stack_blend_s: 1.0         # a task a stack switch adds blends in over this [s] (minimum jerk)
-damping: 1.0e-4            # weight of |v|^2 on every level of the per-level solvers (daqp, active_set, ...; hdaqp: its fallback)
+damping: 1.0e-4            # weight of |v|^2 on every level of hdaqp's fallback (the per-level cascade)
 joint_limit_gain: 0.05     # a tick may cover at most this fraction of the way to a limit (80 ms time constant: no jerk at a limit)
 integration: open_loop     # open_loop (own configuration) | measured (from plant_state)
 # hdaqp: every level in one call of DAQP's hierarchical mode (each level's
 # weighted least squares exact, ties broken by the smallest |v|; `damping`
-# then only acts in its fallback); 0.71x the whole tick of `daqp` with this
-# stack, 0.83x with the paper's (in-process A/B, README Performance). A tick
-# it does not solve goes to daqp, the DAQP dual active-set solver level by
-# level with the damping; a level DAQP reports infeasible (degenerate: legs
-# at their limits under the feet rows) to the exact active set (active_set).
-solver: hdaqp              # hdaqp | daqp | active_set | osqp | clarabel | eqp_osqp (benchmarks/bench_controller.py)
+# then only acts in its fallback). A tick it does not solve goes to the
+# cascade level by level with the damping, each level by DAQP's dual active
+# set; a level DAQP reports infeasible (degenerate: legs at their limits
+# under the feet rows) to Clarabel (interior point); a level neither solves
+# keeps the level above's optimum (icub_teleop/control/hqp.py).
+solver: hdaqp              # the only one
 velocity_feedforward: true # v_cmd = solved joint speeds, for the PD's damping term
 tasks:
   # feet: each sole held at its pose at the controller's initialization (6D, world)

@@ -1,5 +1,7 @@
-"""The prioritised QP cascade: parser, exactness of the active-set solver,
-hard and soft priorities, limits, solver agreement."""
+"""The prioritised QP cascade (control.hqp): hdaqp against the exact
+per-level cascade, the per-level cascade against an independent one
+(Clarabel through a MathematicalProgram of the test's own), the fallback
+on degenerate levels, hard and soft priorities, limits."""
 
 import numpy as np
 import pytest
@@ -7,153 +9,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
-from icub_teleop.control.hqp import (
-    SOLVERS,
-    HierarchicalQp,
-    StackTerm,
-    format_stack,
-    parse_stack,
-    solve_box_eq_qp,
-)
-from icub_teleop.control.tasks import (
-    BaseTask,
-    ComTask,
-    FramePoseTask,
-    JointLimits,
-    JointReference,
-    PostureTask,
-    RobotKinematics,
-)
+from icub_teleop.control.hqp import SOLVERS, HierarchicalQp
+from icub_teleop.control.kinematics import RobotKinematics
+from icub_teleop.control.limits import JointLimits
+from icub_teleop.control.tasks import BaseTask, ComTask, FramePoseTask, JointReference, PostureTask
 from icub_teleop.errors import StackSyntaxError
 from icub_teleop.robot.station import MakeKinematicPlant
 
 PAPER = "(lFoot + rFoot + head) / (com + base + torso + lArm + rArm)"
-NAMES = ["lFoot", "rFoot", "head", "com", "base", "torso", "lArm", "rArm"]
 DT = 0.004
-
-
-# ---------------------------------------------------------------- parser
-def test_parse_the_papers_stack():
-    levels = parse_stack(PAPER, NAMES)
-    assert [[t.name for t in lev] for lev in levels] == [
-        ["lFoot", "rFoot", "head"], ["com", "base", "torso", "lArm", "rArm"]]
-    assert all(t.weight == 1.0 for lev in levels for t in lev)
-    assert parse_stack(format_stack(levels), NAMES) == levels
-
-
-def test_parse_weights_and_optional_parentheses():
-    levels = parse_stack("lFoot + rFoot / 0.5*com + 2e-1 * base / (torso)", NAMES)
-    assert levels == [[StackTerm("lFoot"), StackTerm("rFoot")],
-                      [StackTerm("com", 0.5), StackTerm("base", 0.2)],
-                      [StackTerm("torso")]]
-    assert format_stack(levels) == "(lFoot + rFoot) / (0.5*com + 0.2*base) / (torso)"
-
-
-@pytest.mark.parametrize("expr, message, position", [
-    ("(lFoot + rFoot + hed) / (com)", "unknown task 'hed'", 17),
-    ("(lFoot + rFoot", "expected '+' or ')', found end of expression", 14),
-    ("lFoot ++ rFoot", "expected a task name, found '+'", 7),
-    ("lFoot / / com", "expected a task name, found '/'", 8),
-    ("0.5 com", "expected '*' after a weight, found 'com'", 4),
-    ("0*com", "weight must be > 0", 0),
-    ("lFoot com", "expected '+', '/' or end of expression, found 'com'", 6),
-    ("lFoot + $com", "unexpected character '$'", 8),
-    ("   ", "empty stack", 0),
-    ("lFoot / (com + lFoot)", "task 'lFoot' appears twice", 15),
-    ("(lFoot) (com)", "expected '+', '/' or end of expression, found '('", 8),
-])
-def test_parser_errors_name_the_position(expr, message, position):
-    with pytest.raises(StackSyntaxError) as info:
-        parse_stack(expr, NAMES)
-    text = str(info.value)
-    assert message in text
-    assert f"at position {position}" in text
-    # the caret line points at the position
-    assert text.splitlines()[-1] == "    " + " " * position + "^"
-
-
-# ---------------------------------------------------------------- active set
-def _reference_qp(H, g, C, d, lo, hi, nb):
-    prog = MathematicalProgram()
-    x = prog.NewContinuousVariables(H.shape[0])
-    prog.AddQuadraticCost(H, g, x, is_convex=True)
-    if C is not None:
-        prog.AddLinearEqualityConstraint(C, d, x)
-    prog.AddBoundingBoxConstraint(lo[:nb], hi[:nb], x[:nb])
-    r = ClarabelSolver().Solve(prog)
-    assert r.is_success()
-    return r.GetSolution(x)
-
-
-def _kkt_residual(H, g, C, x, lo, hi):
-    """Stationarity violation with the best multipliers of the active bounds."""
-    grad = H @ x + g
-    at_lo = np.isclose(x, lo, atol=1e-10)
-    at_hi = np.isclose(x, hi, atol=1e-10)
-    free = ~(at_lo | at_hi)
-    fixed = at_lo & at_hi  # lo == hi: a multiplier of either sign
-    at_lo, at_hi = at_lo & ~fixed, at_hi & ~fixed
-    # grad = C' mu + lambda on active bounds (lambda >= 0 at lower, <= 0 at upper)
-    if C is not None:
-        mu = np.linalg.lstsq(C[:, free].T, grad[free], rcond=None)[0]
-        r = grad - C.T @ mu
-    else:
-        r = grad.copy()
-    viol = np.abs(r[free]).max(initial=0.0)
-    viol = max(viol, np.max(-r[at_lo], initial=0.0), np.max(r[at_hi], initial=0.0))
-    return viol
-
-
-def test_active_set_is_exact_against_clarabel():
-    """Random strictly convex QPs with boxes and (also rank-deficient)
-    equalities: same optimum as Clarabel, KKT satisfied to rounding,
-    feasible exactly; with and without (wrong) working-set guesses."""
-    rng = np.random.default_rng(1)
-    for trial in range(150):
-        n, nb = 20, 15
-        m = int(rng.integers(0, 8))
-        A = rng.standard_normal((25, n))
-        H = 2 * (A.T @ A + 1e-3 * np.eye(n))
-        g = rng.standard_normal(n) * 5
-        lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
-        lo[:nb], hi[:nb] = -rng.uniform(0, 1, nb), rng.uniform(0, 1, nb)
-        lo[0] = hi[0] = 0.3  # a fixed variable
-        x0 = np.zeros(n)
-        x0[:nb] = rng.uniform(lo[:nb], hi[:nb])
-        C = d = None
-        if m:
-            C = rng.standard_normal((m, n))
-            if m > 3:
-                C[-1] = C[0] + 2 * C[1]  # rank deficient, consistent
-            d = C @ x0
-        guess = None
-        if trial % 2:
-            guess = (rng.uniform(size=n) < 0.2, rng.uniform(size=n) < 0.2)
-        r = solve_box_eq_qp(H, g, C, d, lo, hi, x0, guess=guess)
-        assert r.success, trial
-        assert np.all(r.x[:nb] >= lo[:nb]) and np.all(r.x[:nb] <= hi[:nb])
-        if C is not None:
-            assert np.abs(C @ r.x - d).max() < 1e-9
-        assert _kkt_residual(H, g, C, r.x, lo, hi) < 1e-7 * (1 + np.abs(g).max())
-        xs = _reference_qp(H, g, C if m <= 3 else (C[:-1] if C is not None else None),
-                           d if m <= 3 else (d[:-1] if d is not None else None), lo, hi, nb)
-        f = lambda v: 0.5 * v @ H @ v + g @ v  # noqa: E731
-        assert f(r.x) <= f(xs) + 1e-9 * (1 + abs(f(xs)))
-        np.testing.assert_allclose(r.x, xs, atol=1e-4)
-
-
-def test_active_set_accepts_a_right_guess_in_one_face():
-    rng = np.random.default_rng(2)
-    n = 10
-    A = rng.standard_normal((12, n))
-    H, g = 2 * A.T @ A + 1e-3 * np.eye(n), 10 * rng.standard_normal(n)
-    lo, hi = -np.ones(n), np.ones(n)
-    r = solve_box_eq_qp(H, g, None, None, lo, hi, np.zeros(n))
-    assert r.at_lower.any() or r.at_upper.any()
-    again = solve_box_eq_qp(H, g, None, None, lo, hi, np.zeros(n),
-                            guess=(r.at_lower, r.at_upper))
-    assert again.guessed and again.iterations == 1
-    np.testing.assert_allclose(again.x, r.x, atol=1e-12)
 
 
 # ---------------------------------------------------------------- on iCub
@@ -195,6 +59,32 @@ def random_references(tasks, kin, rng, beyond: float = 1.0):
     R, p = kin.frame_pose(kin.base_frame)
     tasks["base"].set_reference(np.array([p[2] + rng.uniform(-0.2, 0.1), *rng.uniform(-0.5, 0.5, 2),
                                           np.pi + rng.uniform(-0.5, 0.5)]))
+
+
+def clarabel_cascade(hqp: HierarchicalQp, lo: np.ndarray, hi: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The cascade of hqp.py's docstring over `hqp`'s last rows (its weights
+    and damping), level by level with Clarabel in MathematicalPrograms of
+    its own: an independent implementation, as the reference. (v, the
+    residual per level)."""
+    A, b, sw, n = hqp._A, hqp._b, hqp._sqrt_w, hqp.n
+    x = None
+    for k in range(hqp.num_levels):
+        r0, r1 = hqp.row_start[k], hqp.row_start[k + 1]
+        Aw, bw = sw[r0:r1, None] * A[r0:r1], sw[r0:r1] * b[r0:r1]
+        prog = MathematicalProgram()
+        v = prog.NewContinuousVariables(n)
+        prog.AddQuadraticCost(2.0 * (Aw.T @ Aw) + 2.0 * hqp.damping * np.eye(n),
+                              -2.0 * (Aw.T @ bw), v, is_convex=True)
+        prog.AddBoundingBoxConstraint(lo, hi, v[hqp.bounded])
+        if k:
+            prog.AddLinearEqualityConstraint(A[:r0], A[:r0] @ x, v)
+        result = ClarabelSolver().Solve(prog)
+        assert result.is_success(), f"level {k + 1}"
+        x = result.GetSolution(v)
+        x[hqp.bounded] = np.clip(x[hqp.bounded], lo, hi)
+    r = sw * (A @ x - b)
+    return x, np.sqrt(np.add.reduceat(r * r, hqp.row_start[:-1]))
 
 
 def test_rows_filled_in_one_pass_are_the_tasks_own(kin):
@@ -240,16 +130,16 @@ def test_rows_filled_in_one_pass_are_the_tasks_own(kin):
 
 @pytest.mark.parametrize("solver", [s for s in SOLVERS if s != "hdaqp"])
 def test_solvers_agree_on_the_papers_stack(kin, solver):
-    """Every per-level solver gives the active-set solution on the same
-    problems (bounds active), and respects the bounds. (hdaqp is left out:
-    on these degenerate random problems, every joint's reference up to 1 rad
-    past its range and feed-forwards 10x the speed limits, DAQP 0.11's
-    hierarchical mode stops at a feasible point of the last level up to 0.4 %
-    above its optimum, depending on its start; see the next test and hqp.py.)"""
+    """Every per-level solver gives the reference cascade's solution
+    (clarabel_cascade) on the same problems (bounds active), and respects
+    the bounds. (hdaqp is left out: on these degenerate random problems,
+    every joint's reference up to 1 rad past its range and feed-forwards 10x
+    the speed limits, DAQP 0.11's hierarchical mode may stop at a feasible
+    point of the last level a little above its optimum, depending on its
+    start; see the next test and hqp.py.)"""
     rng = np.random.default_rng(21)
     tasks = paper_tasks(kin)
     limits = JointLimits.from_model(kin.icub, 0.5)
-    exact = HierarchicalQp.from_stack(PAPER, tasks, 38, np.arange(6, 38), solver="active_set")
     other = HierarchicalQp.from_stack(PAPER, tasks, 38, np.arange(6, 38), solver=solver)
     q0 = start(kin)
     for t in ("lFoot", "rFoot"):
@@ -257,23 +147,23 @@ def test_solvers_agree_on_the_papers_stack(kin, solver):
     for _ in range(8):
         q = q0.copy()
         q[kin.joint_q_index] = rng.uniform(kin.icub.q_lower, kin.icub.q_upper)
-        a, b, lo, hi = _solve_both(exact, other, kin, tasks, q, limits, rng)
-        assert np.any(np.isclose(a.v[6:], lo) | np.isclose(a.v[6:], hi))  # bounds active
-        np.testing.assert_allclose(b.residual, a.residual, rtol=1e-4, atol=1e-6)
+        (v_ref, residual_ref), b, lo, hi = _solve_both(other, kin, tasks, q, limits, rng)
+        assert np.any(np.isclose(v_ref[6:], lo) | np.isclose(v_ref[6:], hi))  # bounds active
+        np.testing.assert_allclose(b.residual, residual_ref, rtol=1e-4, atol=1e-6)
 
 
 @pytest.mark.parametrize("beyond", [0.0, 0.25])
 def test_hdaqp_is_the_exact_cascade_along_a_motion(kin, beyond):
     """DAQP's hierarchical mode (every level in one call, each level's least
-    squares exact) against the per-level active set with a vanishing damping
-    (1e-9, the exact lexicographic optimum) along 300 ticks of an upper-body
+    squares exact) against the per-level DAQP cascade with a vanishing
+    damping (1e-9, the exact lexicographic optimum) along 300 ticks of an upper-body
     motion inside the joint ranges, and 25 % of each range past both limits
     (the joint-limit bounds active): the same velocities to 1e-6."""
     rng = np.random.default_rng(5)
     icub = kin.icub
     tasks = paper_tasks(kin)
     stack = "(lFoot + rFoot + head) / com / (base + torso + lArm + rArm)"
-    exact = HierarchicalQp.from_stack(stack, tasks, 38, np.arange(6, 38), solver="active_set",
+    exact = HierarchicalQp.from_stack(stack, tasks, 38, np.arange(6, 38), solver="daqp",
                                       damping=1e-9)
     hier = HierarchicalQp.from_stack(stack, tasks, 38, np.arange(6, 38), solver="hdaqp")
     limits = JointLimits.from_model(icub, 0.05)
@@ -308,33 +198,34 @@ def test_hdaqp_is_the_exact_cascade_along_a_motion(kin, beyond):
         assert bounds_hit > 100  # the limits were what this run exercised
 
 
-def _solve_both(exact, other, kin, tasks, q, limits, rng):
-    """Both cascades at configuration q with random references: both
-    succeed, agree, and the other one keeps the bounds. (a, b, lo, hi)."""
+def _solve_both(other, kin, tasks, q, limits, rng):
+    """The cascade `other` and the reference (clarabel_cascade, on the same
+    rows) at configuration q with random references: both succeed, agree,
+    and the other one keeps the bounds. ((v, residual) of the reference,
+    other's result, lo, hi)."""
     kin.set_positions(q)
     random_references(tasks, kin, rng)
     lo, hi = limits.velocity_bounds(kin.joint_positions(), DT)
-    a = exact.solve(kin, lo, hi)
     b = other.solve(kin, lo, hi)
-    assert a.success and b.success
-    np.testing.assert_allclose(b.v, a.v, atol=2e-4 * (1 + np.abs(a.v).max()))
+    v_ref, residual_ref = clarabel_cascade(other, lo, hi)
+    assert b.success
+    np.testing.assert_allclose(b.v, v_ref, atol=2e-4 * (1 + np.abs(v_ref).max()))
     assert np.all(b.v[6:] >= lo - 1e-12) and np.all(b.v[6:] <= hi + 1e-12)
-    return a, b, lo, hi
+    return (v_ref, residual_ref), b, lo, hi
 
 
-def test_daqp_degenerate_levels_fall_back_to_the_exact_active_set(kin):
+def test_daqp_degenerate_levels_fall_back_to_clarabel(kin):
     """Leg joints pinned at their limits under the feet rows make levels with
     more active bounds plus equalities than variables, which DAQP reports
-    infeasible: the level is then solved by the exact active set from the
-    level above's optimum, so every tick succeeds with the exact answer.
-    (With all twelve pinned, levels 2+ become ill-posed: their feasible set
-    jumps with 1e-15 changes of the level above's optimum, and the solvers'
-    answers differ by more than rounding; that case is left out.)"""
+    infeasible: the level is then solved by Clarabel, so every tick succeeds
+    with the reference cascade's answer. (With all twelve pinned, levels 2+
+    become ill-posed: their feasible set jumps with 1e-15 changes of the
+    level above's optimum, and the solvers' answers differ by more than
+    rounding; that case is left out.)"""
     rng = np.random.default_rng(3)
     icub = kin.icub
     tasks = paper_tasks(kin)
     stack = "(lFoot + rFoot + head) / com / (base + torso + lArm + rArm)"
-    exact = HierarchicalQp.from_stack(stack, tasks, 38, np.arange(6, 38), solver="active_set")
     daqp = HierarchicalQp.from_stack(stack, tasks, 38, np.arange(6, 38), solver="daqp")
     limits = JointLimits.from_model(icub, 0.05)
     legs = np.r_[icub.group_indices("left_leg"), icub.group_indices("right_leg")]
@@ -348,7 +239,7 @@ def test_daqp_degenerate_levels_fall_back_to_the_exact_active_set(kin):
         pin = legs[rng.random(legs.size) < 0.7]  # all 12 make levels 2+ ill-posed
         qj[pin] = np.where(rng.random(pin.size) < 0.5, icub.q_lower[pin], icub.q_upper[pin])
         q[kin.joint_q_index] = qj
-        _, b, _, _ = _solve_both(exact, daqp, kin, tasks, q, limits, rng)
+        _, b, _, _ = _solve_both(daqp, kin, tasks, q, limits, rng)
         fell_back += bool(b.fallback.any())
     assert fell_back >= 5  # the degenerate path is what this test exercises
 
@@ -397,8 +288,9 @@ def test_hard_priority_holds_and_swapping_swaps_the_winner(kin, solver, reach):
 
 
 def test_soft_priority_trades_off_by_weight(kin):
-    """Two posture tasks on the same joints in one level: the solution is the
-    weighted mean of what they ask, (w_a b_a + w_b b_b) / (w_a + w_b + damping)."""
+    """Two posture tasks on the same joints in one level, solved by the
+    damped per-level cascade: the solution is the weighted mean of what they
+    ask, (w_a b_a + w_b b_b) / (w_a + w_b + damping)."""
     icub = kin.icub
     start(kin)
     idx = PostureTask.joints_of(icub, ["torso"])
@@ -414,7 +306,8 @@ def test_soft_priority_trades_off_by_weight(kin):
     damping = 1e-4
     shares = []
     for wa_stack in (0.25, 1.0, 4.0):
-        hqp = HierarchicalQp([[(a, wa_stack), (b, 1.0)]], 38, np.arange(6, 38), damping=damping)
+        hqp = HierarchicalQp([[(a, wa_stack), (b, 1.0)]], 38, np.arange(6, 38), damping=damping,
+                             solver="daqp")
         r = hqp.solve(kin, lo, hi)
         wa, wb = 2.0 * wa_stack, 1.0
         expected = (wa * 0.2 + wb * -0.1) / (wa + wb + damping)
@@ -423,7 +316,7 @@ def test_soft_priority_trades_off_by_weight(kin):
     assert shares[0] < shares[1] < shares[2]  # more weight on a, closer to a
     # the same through the stack syntax
     hqp = HierarchicalQp.from_stack("0.25*a + b", {"a": a, "b": b}, 38, np.arange(6, 38),
-                                    damping=damping)
+                                    damping=damping, solver="daqp")
     np.testing.assert_allclose(hqp.solve(kin, lo, hi).v[6 + idx[0]], shares[0], atol=1e-12)
 
 
@@ -463,7 +356,7 @@ def test_stack_errors_and_bad_arguments(kin):
         HierarchicalQp.from_stack(PAPER, tasks, 38, np.arange(6, 38), damping=0.0)
 
 
-@pytest.mark.parametrize("solver", ["hdaqp", "daqp", "active_set"])
+@pytest.mark.parametrize("solver", ["hdaqp", "daqp"])
 def test_a_level_no_solver_solves_keeps_the_level_above(kin, solver):
     """A level below the first that no solver of the chain solves (here its
     targets are not finite, so every solver fails on it for certain) keeps
