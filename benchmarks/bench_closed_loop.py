@@ -4,8 +4,7 @@ period (1, 2, 4, 10 ms: controller, mapper, ZMP corrector and MvnSource
 together), the contact approximation (sap, lagged) and the plant's step
 (2 ms against DESIGN's 1 ms); baseline: the plant alone (the `stand`
 scenario: PD holding the start posture, the balance monitor and its
-loggers) in the same process. The controller's QP solver (the default
-`hdaqp` against the per-level `daqp`, alternating runs). And where the time goes:
+loggers) in the same process. And where the time goes:
 each teleop system's thread CPU time per tick inside the squat run, and a
 cProfile of it.
 
@@ -15,7 +14,6 @@ which other jobs on the machine disturb less.
 """
 
 import cProfile
-import dataclasses
 import functools
 import importlib
 import io
@@ -41,7 +39,7 @@ SYSTEM_UPDATES = (
 
 
 def _scenario(name: str, period_s: float | None = None, contact: str | None = None,
-              solver: str | None = None, time_step: float | None = None):
+              time_step: float | None = None):
     from icub_teleop.app.kinematic import with_periods
     from icub_teleop.app.scenario import load_scenario
 
@@ -52,8 +50,6 @@ def _scenario(name: str, period_s: float | None = None, contact: str | None = No
         sc = with_periods(sc, period_s, monitor=False)
     if contact is not None:
         sc.plant_config.discrete_contact_approximation = contact  # a fresh scenario's
-    if solver is not None:
-        sc.controller = dataclasses.replace(sc.controller, solver=solver)
     if time_step is not None:  # the plant's (DESIGN: 1 ms)
         sc.plant_config.time_step = time_step
     return sc
@@ -190,18 +186,6 @@ def run(quick: bool = False) -> dict:
             log(f"closed loop: squat, plant step {ts * 1e3:g} ms, {repeats} x {sweep_s} s")
             details["plant_step"][ts] = _series(_scenario("squat", time_step=ts), sweep_s,
                                                 repeats)
-        default_solver = _scenario("squat").controller.solver
-        other = "active_set" if default_solver == "daqp" else "daqp"
-        log(f"closed loop: squat, solver {default_solver} (default) vs {other}, "
-            f"{repeats} x {sim_s} s each")
-        runs = {default_solver: [], other: []}
-        for _ in range(repeats):  # alternating, so that drifts of the machine hit both
-            for solver in runs:
-                runs[solver].append(rtf_run(_scenario("squat", solver=solver), sim_s))
-        details["solver"] = {k: {"rtf": stats([r["rtf"] for r in v]),
-                                 "rtf_cpu": stats([r["rtf_cpu"] for r in v]),
-                                 "fell": [r["fell"] for r in v]} for k, v in runs.items()}
-        details["solver_default"] = default_solver
         log(f"closed loop: per-system CPU of squat, {sim_s} s")
         details["system_cpu_ms_per_tick"] = system_cpu(sim_s)
         log(f"closed loop: cProfile of squat, {sim_s} s")
@@ -235,12 +219,6 @@ def run(quick: bool = False) -> dict:
                          **_dist(r["rtf"]), baseline="1 ms (periods 4 ms row)",
                          ratio=ratio(r["rtf"], details["period"][0.004]["rtf"]),
                          note="fell" if any(r["fell"]) else None))
-    sv, d = details["solver"], details["solver_default"]
-    for solver in sv:
-        rows.append(dict(group=g, figure=f"  squat, solver {solver}", unit="x",
-                         **_dist(sv[solver]["rtf"]), baseline=f"{d} (alternating)",
-                         ratio=ratio(sv[solver]["rtf"], sv[d]["rtf"]),
-                         note="fell" if any(sv[solver]["fell"]) else None))
     for name, ms in details["system_cpu_ms_per_tick"].items():
         rows.append(dict(group=g, figure=f"  squat CPU per tick: {name}", unit="ms",
                          median=ms, n=1))

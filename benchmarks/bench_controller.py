@@ -9,8 +9,8 @@ with smooth upper-body joint references (torso, neck, arms; feet, CoM and
 base held), integrating its own configuration (open loop, as in the
 closed-loop diagram). Per tick: the whole LeafSystem update (its own timer,
 reported in `status`) and, from the cascade run in the same loop outside
-the system, the stages: task Jacobians/errors, each level's solve. Every
-solver of icub_teleop.control.hqp on the same reference motion.
+the system, the stages: task Jacobians/errors and the solve (DAQP's
+hierarchical mode: every level in one call).
 
 pink (Pinocchio-based IK, optional `bench` extra: pin-pink, qpsolvers[osqp]):
 the same tasks on the same URDF (mesh_cache.prepared_urdf) as ONE weighted
@@ -37,7 +37,6 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from icub_teleop.control.controller import load_controller_config
-from icub_teleop.control.hqp import SOLVERS
 from icub_teleop.robot.icub import joint_groups
 from icub_teleop.robot.station import MakeKinematicPlant
 
@@ -161,8 +160,9 @@ def run_ours(solver: str, ticks: int, overshoot: float = 0.0,
              stack: Optional[str] = None) -> dict:
     """The LeafSystem ticking in a Simulator; its status' tick_ms; then the
     stages of the same cascade re-solved outside the system on the logged
-    configurations (same tasks, same references). stack: a stack expression
-    over controller.yaml's tasks (default: its own)."""
+    configurations (same tasks, same references). solver: the config's
+    (controller.CONTROLLER_SOLVERS); stack: a stack expression over
+    controller.yaml's tasks (default: its own)."""
     cfg = replace(load_controller_config(), solver=solver)
     if stack is not None:
         cfg = replace(cfg, stack=stack)
@@ -358,7 +358,6 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=2000)
     ap.add_argument("--json", default=None, help="write the results here")
-    ap.add_argument("--solvers", nargs="*", default=list(SOLVERS))
     ap.add_argument("--motions", nargs="*", default=list(MOTIONS))
     args = ap.parse_args(argv)
     out: dict = {"ticks": args.ticks, "motions": {}}
@@ -371,30 +370,26 @@ def main(argv=None) -> int:
     except ImportError:
         backends = []
         print("pink not installed (pip install -e '.[bench]'): no baseline")
-    default = load_controller_config().solver
+    solver = load_controller_config().solver
     for motion in args.motions:
         overshoot = MOTIONS[motion]
         res: dict = {"ours": [], "pink": []}
         out["motions"][motion] = res
         print(f"== motion {motion}: {args.ticks} ticks of 4 ms, 20 upper-body joints moving")
-        for solver in args.solvers:
-            r = run_ours(solver, args.ticks, overshoot)
-            res["ours"].append(r)
-            print(f"ours, solver={solver}  (held ticks {r['fallbacks']:.0f}, levels handed "
-                  f"to Clarabel {r['solver_fallbacks']:.0f}, "
-                  f"final max |q_cmd - q_ref| {r['upper_body_err_deg']:.3f} deg, limits exceeded "
-                  f"by at most {r['max_limit_violation'][0]:.1e} rad, "
-                  f"{r['max_limit_violation'][1]:.1e} rad/s)")
-            print(header)
-            print(_row("controller tick (LeafSystem update)", r["tick_ms"]))
-            L = len(r["levels_ms"])
-            print(_row(f"HQP: Jacobians + {L} levels", r["hqp_ms"]))
-            print(_row("  task Jacobians and errors", r["jacobians_ms"]))
-            if solver == "hdaqp":  # one DAQP call for every level: its time is level 1's
-                print(_row(f"  all {L} levels, one DAQP call", r["levels_ms"][0]))
-            else:
-                for i, st in enumerate(r["levels_ms"]):
-                    print(_row(f"  level {i + 1} solve", st))
+        r = run_ours(solver, args.ticks, overshoot)
+        res["ours"].append(r)
+        print(f"ours, solver={solver}  (held ticks {r['fallbacks']:.0f}, levels handed "
+              f"to a fallback solver {r['solver_fallbacks']:.0f}, "
+              f"final max |q_cmd - q_ref| {r['upper_body_err_deg']:.3f} deg, limits exceeded "
+              f"by at most {r['max_limit_violation'][0]:.1e} rad, "
+              f"{r['max_limit_violation'][1]:.1e} rad/s)")
+        print(header)
+        print(_row("controller tick (LeafSystem update)", r["tick_ms"]))
+        L = len(r["levels_ms"])
+        print(_row(f"HQP: Jacobians + {L} levels", r["hqp_ms"]))
+        print(_row("  task Jacobians and errors", r["jacobians_ms"]))
+        # one DAQP call for every level: its time is level 1's
+        print(_row(f"  all {L} levels, one DAQP call", r["levels_ms"][0]))
         for b in backends:
             r = run_pink(args.ticks, b, overshoot)
             res["pink"].append(r)
@@ -413,8 +408,7 @@ def main(argv=None) -> int:
                 for pk in res["pink"]:
                     ratio = o["tick_ms"]["median"] / pk["tick_ms"]["median"]
                     res["ratio"][f"{o['solver']}/{pk['backend']}"] = ratio
-                    mark = "  <- default" if o["solver"] == default else ""
-                    print(f"  {o['solver']:>10} / pink[{pk['backend']}]: {ratio:.2f}{mark}")
+                    print(f"  {o['solver']:>10} / pink[{pk['backend']}]: {ratio:.2f}")
         print()
     if args.json:
         with open(args.json, "w") as f:

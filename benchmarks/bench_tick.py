@@ -8,9 +8,6 @@ part against pink solving the same tasks as one weighted QP.
   controller (references + HQP + integration), of which the task Jacobians
   and each HQP level. Stacks: the shipped one (models/controller.yaml, the
   CoM on its own level) and the paper's exact two levels.
-- The default solver against the other DAQP path (hdaqp / daqp), in
-  alternating turns of 10 ticks in the same process (bench_controller.
-  run_alternating), both stacks.
 - Ours vs pink (benchmarks/bench_controller.py): the DifferentialIkController
   LeafSystem tick against pink's posture target + configuration.update +
   solve_ik + integrate on the same URDF, tasks, gains, limits and upper-body
@@ -102,17 +99,6 @@ def run(quick: bool = False) -> dict:
                 log(f"tick: DifferentialIkController, {name} stack, and pink[{','.join(backends)}]"
                     f" in alternating turns of 10 ticks, {ticks} ticks each")
                 details["ik_vs_pink"][name] = bench_controller.ours_vs_pink(ticks, backends, stack)
-        default_solver = load_controller_config().solver
-        other = "active_set" if default_solver == "daqp" else "daqp"
-        details["ik_other_solver"] = other
-        details["ik_ab"] = {}
-        for name, stack in _stacks().items():
-            log(f"tick: DifferentialIkController, {name} stack, solver {default_solver} vs "
-                f"{other} in alternating turns of 10 ticks, {ticks} ticks each")
-            base = replace(load_controller_config(), stack=stack)
-            details["ik_ab"][name] = bench_controller.run_alternating(
-                {default_solver: {"cfg": base}, other: {"cfg": replace(base, solver=other)}},
-                ticks)
         details["pink"] = pink
     best = min(pink, key=lambda b: pink[b]["tick_ms"]["median"]) if pink else None
     details["pink_best_backend"] = best
@@ -162,17 +148,6 @@ def run(quick: bool = False) -> dict:
                              **_dist(ours_seq),
                              baseline=f"pink[{best}] {pink_seq['median']:.3f} ms (own run)",
                              ratio=ratio(ours_seq, pink_seq)))
-    for name, ab in details.get("ik_ab", {}).items():
-        other = details["ik_other_solver"]
-        (default_solver, a), (_, b) = list(ab.items())
-        row = dict(group="1 controller tick",
-                   figure=f"  IK tick, {name} stack, solver {other} (alternating with "
-                          f"{default_solver})", unit="ms", **_dist(b["tick_ms"]),
-                   baseline=f"{default_solver} {a['tick_ms']['median']:.3f} ms (alternating)",
-                   ratio=ratio(b["tick_ms"], a["tick_ms"]))
-        if best:
-            row["note"] = f"{ratio(b['tick_ms'], pink[best]['tick_ms']):.2f}x pink[{best}]"
-        rows.append(row)
     for b, p in pink.items():
         rows.append(dict(group="1 controller tick", figure=f"  baseline pink[{b}], one weighted QP",
                          unit="ms", **_dist(p["tick_ms"])))
