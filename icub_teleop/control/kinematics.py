@@ -66,6 +66,7 @@ class RobotKinematics:
                                + self.v_columns[None, :])
         self._zero = np.zeros(3)
         self.q = plant.GetPositions(self.context).copy()
+        self._q_bytes = self.q.tobytes()
         self._q_joints = self.q.take(self.joint_q_index)
         self._q_joints.setflags(write=False)
         self._cache: dict = {}
@@ -100,8 +101,16 @@ class RobotKinematics:
         return self.plant.GetFrameByName(name, self.icub.model_instance)
 
     def set_positions(self, q: np.ndarray) -> None:
-        """Set the plant's full configuration q (nq) and drop the caches."""
-        self.q = np.array(q, dtype=float)
+        """Set the plant's full configuration q (nq) and drop the caches; a
+        q bit for bit equal to the current one keeps them (they hold its
+        values: e.g. the kinematic fast path's CoM and feet, then the
+        controller's tick, at one configuration)."""
+        q = np.array(q, dtype=float)
+        q_bytes = q.tobytes()
+        if q_bytes == self._q_bytes:
+            return
+        self.q = q
+        self._q_bytes = q_bytes
         self.plant.SetPositions(self.context, self.q)
         self._cache.clear()
         self._q_joints = self.q.take(self.joint_q_index)
