@@ -96,6 +96,14 @@ def test_controller_yaml_is_the_papers_stack_with_the_com_first():
     ("joint_limit_gain: 0.0", "joint_limit_gain"),
     ("tasks: {lHand: {type: hand}}", "tasks.lHand.type"),
     ("tasks: {lHand: {type: frame_pose}}", "needs `frame`"),
+    ("solver: daqp", "solver must be one of ['hdaqp']"),
+    ("tasks: {lHand: {type: frame_pose, frame: l_hand, gain: -1.0}}", "tasks.lHand.gain"),
+    ("tasks: {lHand: {type: frame_pose, frame: l_hand, weight: 0.0}}", "tasks.lHand.weight"),
+    ("tasks: {lHand: {type: frame_pose, frame: l_hand, rows: [x, q]}}", "tasks.lHand.rows"),
+    ("tasks: {lHand: {type: frame_pose, frame: l_hand, expressed_in: hand}}",
+     "tasks.lHand.expressed_in"),
+    ("tasks: {lHand: {type: posture, groups: [tail]}}", "tasks.lHand.groups"),
+    ("tasks: {lHand: {type: posture, joints: [l_thumb]}}", "tasks.lHand.joints"),
 ])
 def test_bad_config_names_the_file_and_the_field(tmp_path, yaml_text, message):
     path = tmp_path / "bad_controller.yaml"
@@ -103,6 +111,15 @@ def test_bad_config_names_the_file_and_the_field(tmp_path, yaml_text, message):
     with pytest.raises(ControllerConfigError) as info:
         load_controller_config(path)
     assert message in str(info.value) and str(path) in str(info.value)
+
+
+def test_a_frame_the_robot_does_not_have_is_a_config_error(model):
+    plant, icub = model
+    cfg = load_controller_config()
+    tasks = dict(cfg.tasks)
+    tasks["lFoot"] = dataclasses.replace(tasks["lFoot"], frame="l_sol")
+    with pytest.raises(ControllerConfigError, match="task lFoot: the robot has no frame 'l_sol'"):
+        DifferentialIkController(plant, icub, dataclasses.replace(cfg, tasks=tasks))
 
 
 def test_ports(controller, model):
