@@ -108,7 +108,8 @@ class DifferentialIkInputs:
 class DifferentialIkState:
     """A run's state (see the module docstring for the layout). The arrays
     `tick` returns for command and status are its own buffers, rewritten by
-    the next tick: a caller that keeps them copies them."""
+    the next tick: a caller that keeps them past it copies them (handing
+    them back to the next tick as its state is fine)."""
 
     q: np.ndarray
     command: np.ndarray
