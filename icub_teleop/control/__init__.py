@@ -18,7 +18,12 @@ from .controller import (
     TaskConfig,
     load_controller_config,
 )
-from .differential_ik import DifferentialIk, DifferentialIkInputs, DifferentialIkState, IntegrationMode
+from .differential_ik import (
+    DifferentialIk,
+    DifferentialIkInputs,
+    DifferentialIkState,
+    IntegrationMode,
+)
 from .hqp import HierarchicalQp, HqpResult
 from .kinematics import RobotKinematics
 from .limits import JointLimits

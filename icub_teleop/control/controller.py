@@ -71,7 +71,16 @@ from .differential_ik import (
 )
 from .kinematics import RobotKinematics
 from .stack import parse_stack
-from .tasks import BASE_ROWS, COM_ROWS, FRAME_ROWS, BaseTask, ComTask, FramePoseTask, PostureTask, Task
+from .tasks import (
+    BASE_ROWS,
+    COM_ROWS,
+    FRAME_ROWS,
+    BaseTask,
+    ComTask,
+    FramePoseTask,
+    PostureTask,
+    Task,
+)
 
 __all__ = [
     "BALANCE_FIRST_STACK", "CONTROLLER_SOLVERS", "PAPER_STACK", "SINGLE_SUPPORT_STACKS",
@@ -313,6 +322,8 @@ class DifferentialIkController(LeafSystem):
         self.nq = nq = ik.nq
         nv = plant.num_velocities()
         self._inputs = DifferentialIkInputs()  # filled from the ports every tick
+        # set to the views of the context's state every tick
+        self._state = DifferentialIkState(*(np.zeros(0),) * 5)
 
         self._plant_state = self.DeclareVectorInputPort("plant_state", nq + nv)
         self._q_desired = self.DeclareVectorInputPort("q_desired", 32)
@@ -387,10 +398,12 @@ class DifferentialIkController(LeafSystem):
         inputs.feet_offset_rate = port.Eval(context) if port.HasValue(context) else None
         inputs.support_stack = self._support_stack_input(context)
         state = context.get_discrete_state()
-        before = DifferentialIkState(  # read-only views of the context's state
-            state.get_value(self._q_index), state.get_value(self._cmd_index),
-            state.get_value(self._status_index), state.get_value(self._anchor_index),
-            state.get_value(self._switch_index))
+        before = self._state  # read-only views of the context's state
+        before.q = state.get_value(self._q_index)
+        before.command = state.get_value(self._cmd_index)
+        before.status = state.get_value(self._status_index)
+        before.anchors = state.get_value(self._anchor_index)
+        before.switch = state.get_value(self._switch_index)
         after, _ = self.ik.tick(before, inputs, context.get_time(), t0)
         if after.switch is not before.switch:
             discrete_state.set_value(self._switch_index, after.switch)

@@ -45,7 +45,7 @@ the QP's result). Each tick:
 
 import enum
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping, Sequence, Set as AbstractSet
 from dataclasses import dataclass
 from typing import Optional
 
@@ -66,6 +66,7 @@ __all__ = [
 
 # values of the support_stack input
 SUPPORT_STACKS = ("double", "left", "right")
+_NO_TASKS: frozenset = frozenset()  # no task blending in
 
 
 class IntegrationMode(enum.Enum):
@@ -106,10 +107,10 @@ class DifferentialIkInputs:
 
 @dataclass(slots=True)
 class DifferentialIkState:
-    """A run's state (see the module docstring for the layout). The arrays
-    `tick` returns for command and status are its own buffers, rewritten by
-    the next tick: a caller that keeps them past it copies them (handing
-    them back to the next tick as its state is fine)."""
+    """A run's state (see the module docstring for the layout). The state
+    `tick` returns, and its command and status arrays, are the tick's own
+    objects, rewritten by the next tick: a caller that keeps them past it
+    copies them (handing them back to the next tick as its state is fine)."""
 
     q: np.ndarray
     command: np.ndarray
@@ -185,6 +186,8 @@ class DifferentialIk:
         self._anchor_key = b""  # the anchors and feet offsets the sole tasks were last set from
         self._status_out = np.zeros(2 * L + 3)  # tick's output buffers
         self._cmd_out = np.zeros(64)
+        self._next = DifferentialIkState(self.q_default, self._cmd_out, self._status_out,
+                                         np.zeros(0), np.zeros(0))
         self._v_min = -icub.v_limit
 
     # ------------------------------------------------------------ queries
@@ -251,11 +254,11 @@ class DifferentialIk:
     def tick(self, state: DifferentialIkState, inputs: DifferentialIkInputs, t: float,
              t_start: Optional[float] = None) -> tuple[DifferentialIkState, Optional[HqpResult]]:
         """The state after the tick at time t [s] from `state` (read, never
-        written; its command and status may be the buffers the previous
-        tick returned: they are read before they are rewritten) with
-        `inputs`; and the QP's result (None when the tick held
-        without solving: a reference or the configuration not finite). t_start: perf_counter() at the start of the caller's
-        update, for status' tick time (default: now)."""
+        written; it may be the state the previous tick returned: read
+        before it is rewritten) with `inputs`; and the QP's result (None
+        when the tick held without solving: a reference or the
+        configuration not finite). t_start: perf_counter() at the start of
+        the caller's update, for status' tick time (default: now)."""
         t0 = time.perf_counter() if t_start is None else t_start
         q_own, status, anchors, switch = state.q, state.status, state.anchors, state.switch
         L = self.num_levels
@@ -315,10 +318,13 @@ class DifferentialIk:
         out[2 * L + 1] = fallbacks
         out[2 * L + 2] = solver_fallbacks
         out[2 * L] = (time.perf_counter() - t0) * 1e3  # tick [ms]
-        return DifferentialIkState(q_next, cmd_out, out, anchors, switch), res
+        nxt = self._next  # the tick's own state object: its fields set here
+        nxt.q, nxt.command, nxt.status = q_next, cmd_out, out
+        nxt.anchors, nxt.switch = anchors, switch
+        return nxt, res
 
     # ------------------------------------------------------------ references
-    def _blend(self, t: float, switch: np.ndarray) -> tuple[set[str], tuple]:
+    def _blend(self, t: float, switch: np.ndarray) -> tuple[AbstractSet[str], tuple]:
         """(tasks blending in, (a, da/dt [1/s], T b, d(T b)/dt)) at time t after
         the last switch: a task added by a switch tracks its input reference
         plus a (1 - s) share of its offset at the switch and T b times its
@@ -328,7 +334,7 @@ class DifferentialIk:
         T = self.stack_blend_s
         tau = (t - switch[2]) / T if T > 0 else np.inf
         if not tau < 1.0:
-            return set(), (0.0, 0.0, 0.0, 0.0)
+            return _NO_TASKS, (0.0, 0.0, 0.0, 0.0)
         new = self.stack_tasks[int(switch[0])] - self.stack_tasks[int(switch[1])]
         tau = max(tau, 0.0)
         a = 1.0 - tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
