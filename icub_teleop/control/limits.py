@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError, ControllerConfigError
+from ..errors import ControllerConfigError, RobotConfigError
 from ..robot.icub import IcubModel
 
 __all__ = ["JointLimits"]
@@ -42,7 +42,7 @@ class JointLimits:
         if not 0.0 < self.gain <= 1.0:
             raise ControllerConfigError(f"joint-limit gain must be in (0, 1], got {self.gain}")
         if np.any(self.q_lower >= self.q_upper) or np.any(self.v_limit <= 0):
-            raise ConfigError("joint limits need q_lower < q_upper and v_limit > 0")
+            raise RobotConfigError("joint limits need q_lower < q_upper and v_limit > 0")
 
     @staticmethod
     def from_model(icub: IcubModel, gain: float = 1.0) -> "JointLimits":
