@@ -12,6 +12,8 @@ ValueError keep working.
 
     IcubTeleopError
     ├── UsageError               a command-line flag or argument that cannot work
+    │   └── RunFolderError       a run folder that cannot be read (not a run) or
+    │                            written (--out holds another run)
     ├── ConfigError (ValueError) a configuration file or value
     │   ├── ScenarioError        a scenario: unknown name, bad YAML, bad value
     │   ├── ControllerConfigError  the controller's config (models/controller.yaml)
@@ -32,7 +34,7 @@ __all__ = [
     "BalanceConfigError",
     "ConfigError", "ControllerConfigError", "DatagramError", "DegeneratePolygonError",
     "FaultSpecError", "IcubTeleopError", "JointMapError", "MotionDataError",
-    "RobotConfigError", "ScenarioError", "StackSyntaxError", "UnknownRobotError",
+    "RobotConfigError", "RunFolderError", "ScenarioError", "StackSyntaxError", "UnknownRobotError",
     "UsageError",
 ]
 
@@ -43,6 +45,11 @@ class IcubTeleopError(Exception):
 
 class UsageError(IcubTeleopError):
     """A command-line flag or argument that cannot work (e.g. --duration 0)."""
+
+
+class RunFolderError(UsageError):
+    """A run folder that is not one (nothing to read), or an --out folder
+    that holds files and may not be replaced."""
 
 
 class ConfigError(IcubTeleopError, ValueError):

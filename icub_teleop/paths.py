@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from importlib import metadata
 from pathlib import Path
 
 _REPO = Path(__file__).resolve().parent.parent
@@ -53,3 +54,11 @@ def shared_data_dir() -> Path:
     if env:
         return Path(env)
     return _REPO.parent / "shared" / "data"
+
+
+def package_version() -> str:
+    """The installed distribution's version ("unknown" when not installed)."""
+    try:
+        return metadata.version("icub_teleop")
+    except metadata.PackageNotFoundError:
+        return "unknown"

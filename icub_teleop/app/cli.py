@@ -13,25 +13,17 @@ import argparse
 import importlib
 import logging
 import os
+import signal
 import sys
-from importlib import metadata
 from pathlib import Path
 
 import yaml
 
 from ..errors import IcubTeleopError, UsageError
-from ..paths import diagrams_dir
+from ..paths import diagrams_dir, package_version
+from .endings import (EXIT_USAGE, Stopped, exit_code_for_signal, install_stop_handlers,
+                      restore_sigint, signal_name)
 
-EXIT_USAGE = 2  # bad input or usage (argparse's code too)
-EXIT_SIGINT = 130  # 128 + SIGINT
-
-
-def package_version() -> str:
-    """The installed distribution's version ("unknown" when not installed)."""
-    try:
-        return metadata.version("icub_teleop")
-    except metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def scenario_descriptions() -> list[tuple[str, str]]:
@@ -82,6 +74,10 @@ def _add_run(sub):
                    help="replay the recording from this time [s] (its operator start)")
     p.add_argument("--end", type=float, default=None, help="... to this time [s]")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run folder --out names if it holds a run (refused otherwise)")
+    p.add_argument("--fail-on-fall", action="store_true",
+                   help="exit with code 3 when the robot fell (default: 0 for a completed run)")
     p.set_defaults(func="icub_teleop.app.run:cli_run")
 
 
@@ -116,9 +112,24 @@ def _add_diagram(sub):
 
 
 def _add_plot(sub):
-    p = sub.add_parser("plot", help="(re)make the plots of a run folder")
+    p = sub.add_parser("plot", help="(re)make the plots of a run folder from its log (and, for "
+                                    "a run that was killed, its summary.json and signals.npz)")
     p.add_argument("run_dir")
     p.set_defaults(func="icub_teleop.app.plots:cli_plot")
+
+
+def _add_replay_html(sub):
+    p = sub.add_parser("replay-html", help="make replay.html (Meshcat) from a run's log, "
+                                           "for any window of it")
+    p.add_argument("run_dir")
+    p.add_argument("--start", type=float, default=None,
+                   help="from this simulated time [s] (default: the run's last "
+                        "log.replay_max_s seconds)")
+    p.add_argument("--end", type=float, default=None, help="to this time [s] (default: the end)")
+    p.add_argument("--fps", type=float, default=None,
+                   help="frames per second (default: the scenario's visualization rate)")
+    p.add_argument("--out", default=None, help="output .html (default RUN/replay.html)")
+    p.set_defaults(func="icub_teleop.app.replay:cli_replay_html")
 
 
 def _add_compare(sub):
@@ -186,8 +197,8 @@ def make_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version",
                         version=f"icub-teleop {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_run, _add_stream, _add_synth, _add_diagram, _add_plot, _add_compare,
-                _add_batch, _add_bench):
+    for add in (_add_run, _add_stream, _add_synth, _add_diagram, _add_plot, _add_replay_html,
+                _add_compare, _add_batch, _add_bench):
         add(sub)
     return parser
 
@@ -203,18 +214,23 @@ def error_line(e: BaseException) -> str:
 
 
 def main(argv=None) -> int:
+    restore_sigint()  # a script's background job starts with SIGINT ignored
+    install_stop_handlers()  # SIGTERM, SIGHUP: a clean stop, as SIGINT
     args = make_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     try:
         rc = _resolve(args.func)(args)
     except KeyboardInterrupt:
         print("icub-teleop: interrupted", file=sys.stderr)
-        return EXIT_SIGINT
+        return exit_code_for_signal(signal.SIGINT)
+    except Stopped as e:
+        print(f"icub-teleop: stopped by {signal_name(e.signum)}", file=sys.stderr)
+        return exit_code_for_signal(e.signum)
     except IcubTeleopError as e:
         if os.environ.get("ICUB_TELEOP_DEBUG"):
             raise
         print(error_line(e), file=sys.stderr)
-        return EXIT_USAGE
+        return EXIT_USAGE  # as argparse for a usage error
     return int(rc or 0)
 
 

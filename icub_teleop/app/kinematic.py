@@ -44,6 +44,7 @@ signal.
 
 import copy
 import math
+import signal
 import sys
 import time
 import traceback
@@ -53,11 +54,9 @@ from typing import Optional
 
 import numpy as np
 from pydrake.common.yaml import yaml_dump_typed
-from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
-from pydrake.trajectories import PiecewisePolynomial
+from pydrake.systems.primitives import LogVectorOutput
 
 from ..balance.correction import CorrectorState, ZmpCorrection
 from ..balance.monitor import BalanceMonitor
@@ -76,11 +75,15 @@ from ..retargeting.targets import RobotTargets
 from ..robot.icub import load_robot_config
 from ..robot.kinematic_robot import kinematic_state
 from ..robot.start_posture import load_start_posture
-from ..robot.station import AddKinematicStation, MakeKinematicPlant
-from .meshcat_viz import offline_meshcat, set_default_camera
+from ..robot.station import MakeKinematicPlant
+from ..paths import package_version
+from .endings import Stopped, install_stop_handlers, signal_name, signals_held
 from .plots import make_plots
+from .replay import replay_html_from_log
+from .run_log import LOG_FILE, RunLogWriter, run_metadata, write_signals
 from .run_folder import atomic_write_bytes, atomic_write_json, atomic_write_npz, default_run_dir
 from .scenario import Scenario, load_scenario_motion
+from .signal_fields import signal_fields
 from .summary import balance_summary, teleop_summary
 
 __all__ = ["KinematicSetup", "balance_signals", "retarget_kinematic", "run_kinematic",
@@ -445,35 +448,6 @@ def balance_signals(result: dict[str, np.ndarray], scenario: Scenario,
     return out
 
 
-def replay_html(result: dict[str, np.ndarray], scenario: Scenario) -> Optional[str]:
-    """A self-contained Meshcat recording (HTML) of the robot following the
-    result's configurations (robot only; the diagram path also draws the
-    operator), or None without Meshcat."""
-    meshcat = offline_meshcat()
-    if meshcat is None:
-        return None
-    t = np.asarray(result["t"], dtype=float)
-    builder = DiagramBuilder()
-    station = AddKinematicStation(builder, load_robot_config(robot=scenario.robot))
-    q = np.asarray(result["q"], dtype=float)
-    if len(t) < 2:
-        t, q = np.r_[t, t[-1] + 1e-3], np.vstack([q, q])
-    source = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(t, q.T)))
-    builder.Connect(source.get_output_port(), station.to_geometry_pose.get_input_port())
-    set_default_camera(meshcat)
-    viz = MeshcatVisualizer.AddToBuilder(
-        builder, station.scene_graph, meshcat,
-        MeshcatVisualizerParams(publish_period=scenario.visualization.publish_period,
-                                role=Role.kIllustration))
-    sim = Simulator(builder.Build())
-    viz.StartRecording(False)
-    sim.Initialize()
-    sim.AdvanceTo(float(t[-1]))
-    viz.StopRecording()
-    viz.PublishRecording()
-    return meshcat.StaticHtml()
-
-
 def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[bool] = None,
                   progress: bool = True, motion: Optional[HumanMotion] = None) -> dict:
     """`icub-teleop run ... --kinematic`: retarget the scenario's recording
@@ -493,6 +467,8 @@ def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[boo
     summary: dict = {"scenario": scenario.name, "completed": False, "reason": None,
                      "run_dir": str(out_dir), "kinematic_fast_path": True}
     wall0 = time.perf_counter()
+    writer = None
+    install_stop_handlers()
     atomic_write_bytes(out_dir / "scenario.yaml",  # replaced by the one run, below
                        yaml_dump_typed(scenario).encode())
     try:
@@ -516,6 +492,13 @@ def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[boo
             return None
         signals = to_signals(res, setup)
         signals.update(balance_signals(res, sc, setup))
+        writer = RunLogWriter(out_dir / LOG_FILE, scenario_yaml=yaml_dump_typed(sc),
+                              metadata=run_metadata(sc.name, package_version()))
+        fields = signal_fields(setup.plant, setup.controller)
+        for name in signals:
+            if not name.endswith(".t"):
+                writer.add_signal(name, int(signals[name].shape[0]), fields.get(name))
+        write_signals(writer, signals, sc.log.chunk_s)
         ticks = len(res["t"]) - 1
         summary.update({
             "completed": True, "simulated_s": float(res["t"][-1]), "wall_s": loop_s,
@@ -535,16 +518,26 @@ def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[boo
                 summary["plot_error"] = f"{type(e).__name__}: {e}"
         if record_html:
             try:
-                html = replay_html(res, sc)
+                html = replay_html_from_log(out_dir, sc, signals=signals)
                 if html is not None:
                     atomic_write_bytes(out_dir / "replay.html", html.encode())
             except Exception as e:
                 summary["replay_error"] = f"{type(e).__name__}: {e}"
     except KeyboardInterrupt:
-        summary["reason"] = "interrupted (SIGINT)"
+        summary["reason"] = f"interrupted ({signal_name(signal.SIGINT)})"
+        summary["signal"] = signal_name(signal.SIGINT)
+    except Stopped as e:
+        summary["reason"] = f"interrupted ({signal_name(e.signum)})"
+        summary["signal"] = signal_name(e.signum)
     except Exception as e:
         summary["reason"] = f"{type(e).__name__}: {e}"
         summary["traceback"] = traceback.format_exc()
     summary["total_wall_s"] = time.perf_counter() - wall0
-    atomic_write_json(out_dir / "summary.json", summary)
+    with signals_held():
+        if writer is not None:
+            try:
+                writer.close(summary)
+            except Exception as e:
+                summary["log_error"] = f"{type(e).__name__}: {e}"
+        atomic_write_json(out_dir / "summary.json", summary)
     return summary

@@ -11,7 +11,7 @@
 - support_polygons.png  ground plane: the ZMP polygon of each support phase,
                      the CoM and ZMP paths by phase
 
-`icub-teleop plot RUN_DIR` remakes them from a run's signals.npz.
+`icub-teleop plot RUN_DIR` remakes them from a run's log (cli_plot).
 """
 
 import json
@@ -22,8 +22,12 @@ import numpy as np
 
 from ..balance.monitor import SLICES as BAL
 from ..balance.support_planner import LOG, PHASE_NAMES, Phase
-from ..errors import UsageError
+from ..errors import RunFolderError
 from ..robot.icub import JOINT_NAMES, upper_body_indices
+from .run_folder import atomic_write_json, atomic_write_npz
+from .run_log import load_run
+from .scenario import load_scenario
+from .summary import rebuilt_summary
 
 
 def _mpl():
@@ -309,12 +313,26 @@ def make_plots(out_dir: Path, signals: dict, summary: dict) -> None:
 
 
 def cli_plot(args) -> int:
-    """`icub-teleop plot RUN_DIR`: remake a run folder's plots."""
+    """`icub-teleop plot RUN_DIR`: remake a run folder's plots from its log
+    (or its signals.npz). A run that ended without its wrap-up (SIGKILL, a
+    crash: no summary.json) gets them too: signals.npz and summary.json are
+    rebuilt from what its log holds, up to its last complete chunk."""
     run = Path(args.run_dir)
-    if not (run / "signals.npz").is_file():
-        raise UsageError(f"{run}: no signals.npz (is it a run folder?)")
-    signals = dict(np.load(run / "signals.npz"))
-    summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
+    if not run.is_dir():
+        raise RunFolderError(f"{run}: no such run folder")
+    signals = load_run(run)
+    if not any(k.endswith(".t") and signals[k].size for k in signals):
+        raise RunFolderError(f"{run}: the log holds no samples")
+    summary_path = run / "summary.json"
+    if summary_path.is_file():
+        summary = json.loads(summary_path.read_text())
+    else:
+        scenario = load_scenario(str(run / "scenario.yaml"))
+        summary = rebuilt_summary(signals, scenario, str(run))
+        atomic_write_npz(run / "signals.npz", signals)
+        atomic_write_json(summary_path, summary)
+        print(f"{run}: no summary.json (the run was killed?): rebuilt it and signals.npz "
+              f"from the log, {summary['simulated_s']:.2f} s")
     make_plots(run, signals, summary)
     print(f"plots written to {run}")
     return 0

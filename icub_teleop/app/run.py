@@ -16,9 +16,9 @@ A kinematic replay with nothing to watch live runs the kinematic fast path
 """
 
 import functools
+import shutil
 import signal
 import sys
-import threading
 import time
 import traceback
 from pathlib import Path
@@ -29,15 +29,20 @@ from pydrake.common.yaml import yaml_dump_typed
 from pydrake.geometry import Meshcat, StartMeshcat
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
-from ..errors import ScenarioError, UsageError
+from ..errors import RunFolderError, ScenarioError, UsageError
 from ..motion.faults import FaultSpec, check_replay_spec
 from ..motion.model import HumanMotion
+from ..paths import package_version
 from .diagrams import BuiltDiagram, MakeDiagram, MakeTeleopDiagram
 from .kinematic import run_kinematic
-from .meshcat_viz import offline_meshcat
+from .endings import (EXIT_COMPLETED, EXIT_FAILED, EXIT_FELL, Stopped, exit_code_for_signal,
+                      install_stop_handlers, signal_name, signals_held)
 from .plots import make_plots
+from .replay import replay_html_from_log
+from .run_log import LOG_FILE, RunLogWriter, drain_loggers, read_run_log, run_metadata
 from .run_folder import atomic_write_bytes, atomic_write_json, atomic_write_npz, default_run_dir
 from .scenario import Scenario, load_scenario, load_scenario_motion
+from .signal_fields import signal_fields
 from .summary import balance_summary, progress_text, teleop_run_summary
 
 __all__ = ["LIVE_BEHIND_RTF", "check_input", "collect_signals", "live_behind_real_time",
@@ -89,99 +94,128 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
         build = functools.partial(MakeDiagram, motion=motion)
     out_dir = Path(out_dir) if out_dir else default_run_dir(scenario.name)
     out_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(out_dir / "scenario.yaml", yaml_dump_typed(scenario).encode())
+    scenario_yaml = yaml_dump_typed(scenario)
+    atomic_write_bytes(out_dir / "scenario.yaml", scenario_yaml.encode())
     record_html = scenario.log.replay_html if record_html is None else record_html
-    if record_html and meshcat is None:
-        meshcat = offline_meshcat()
     summary: dict = {"scenario": scenario.name, "completed": False, "reason": None,
                      "run_dir": str(out_dir)}
     built = None
     simulator = None
+    writer = None
     wall0 = time.perf_counter()
     t_sim = 0.0
-    # Ctrl-C is the main thread's (a worker thread, e.g. a Dask task, cannot set handlers)
-    owns_sigint = threading.current_thread() is threading.main_thread()
-    previous_sigint = signal.getsignal(signal.SIGINT)
+    install_stop_handlers()
     try:
         built = build(scenario, meshcat)
+        writer = RunLogWriter(out_dir / LOG_FILE, scenario_yaml=scenario_yaml,
+                              metadata=run_metadata(scenario.name, package_version()))
+        fields = signal_fields(built.station.plant,
+                               built.teleop.controller if built.teleop is not None else None)
+        for name, logger in built.loggers.items():
+            writer.add_signal(name, logger.get_input_port().size(), fields.get(name))
         simulator = Simulator(built.diagram)
         ApplySimulatorConfig(scenario.simulator_config, simulator)
         if built.simulator_monitor is not None:
             simulator.set_monitor(built.simulator_monitor)
-        if built.visualizer is not None and record_html:
-            built.visualizer.StartRecording(False)
         simulator.Initialize()
         wall0 = time.perf_counter()
         t_end = scenario.duration_s or (built.duration_s or 0.0)
         if not t_end > 0:
             raise ScenarioError(f"scenario {scenario.name}: duration 0 needs a recording")
-        chunk = 0.25
+        chunk = scenario.log.chunk_s
         last_print = 0.0
-        while simulator.get_context().get_time() < t_end - 1e-9:
-            simulator.AdvanceTo(min(t_end, simulator.get_context().get_time() + chunk))
-            t_sim = simulator.get_context().get_time()
+        context = simulator.get_context()
+        while context.get_time() < t_end - 1e-9:
+            simulator.AdvanceTo(min(t_end, context.get_time() + chunk))
+            drain_loggers(built.loggers, context, writer)
+            writer.flush()
+            t_sim = context.get_time()
             now = time.perf_counter()
             if progress and now - last_print > 1.0:
                 last_print = now
                 _print_progress(t_sim, t_end, now - wall0, built, simulator)
-        t_sim = simulator.get_context().get_time()
+        t_sim = context.get_time()
         summary["completed"] = True
     except KeyboardInterrupt:
-        summary["reason"] = "interrupted (SIGINT)"
+        _stopped_by(summary, signal.SIGINT)
+    except Stopped as e:
+        _stopped_by(summary, e.signum)
     except Exception as e:  # a system threw: keep what was logged
         summary["reason"] = f"{type(e).__name__}: {e}"
         summary["traceback"] = traceback.format_exc()
     finally:
-        if owns_sigint:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)  # let the log be written
-        try:
-            wall = time.perf_counter() - wall0
-            if simulator is not None:
-                t_sim = simulator.get_context().get_time()
-            summary["simulated_s"] = t_sim
-            summary["wall_s"] = wall
-            summary["realtime_factor"] = t_sim / wall if wall > 0 else None
-            behind = live_behind_real_time(scenario, summary["realtime_factor"])
-            if behind:
-                summary.setdefault("warnings", []).append(behind)
-                print(f"\nicub-teleop: warning: {behind}", file=sys.stderr, flush=True)
-            signals = {}
-            if built is not None and simulator is not None:
-                # the signals first: a summary that fails never costs the log
-                try:
-                    signals = collect_signals(built, simulator.get_context())
-                    atomic_write_npz(out_dir / "signals.npz", signals)
-                except Exception as e:
-                    summary["signals_error"] = f"{type(e).__name__}: {e}"
-                parts = (lambda: balance_summary(signals, scenario),
-                         lambda: teleop_run_summary(built, signals, scenario))
-                for part in parts if signals else ():
-                    try:
-                        summary.update(part())
-                    except Exception as e:  # never lose the log over a summary bug
-                        summary["summary_error"] = f"{type(e).__name__}: {e}"
-            atomic_write_json(out_dir / "summary.json", summary)
-            if built is not None and built.visualizer is not None and record_html:
-                try:
-                    built.visualizer.StopRecording()
-                    built.visualizer.PublishRecording()
-                    atomic_write_bytes(out_dir / "replay.html",
-                                       built.meshcat.StaticHtml().encode())
-                except Exception as e:
-                    summary["replay_error"] = f"{type(e).__name__}: {e}"
-                    atomic_write_json(out_dir / "summary.json", summary)
-            if built is not None and built.teleop is not None and scenario.log.plots:
-                try:
-                    make_plots(out_dir, signals, summary)
-                except Exception as e:
-                    summary["plot_error"] = f"{type(e).__name__}: {e}"
-                    atomic_write_json(out_dir / "summary.json", summary)
-        finally:
-            if built is not None:
-                built.close()
-            if owns_sigint:
-                signal.signal(signal.SIGINT, previous_sigint)
+        with signals_held() as held:  # a second Ctrl-C cannot cut a file in half
+            try:
+                _wrap_up(summary, scenario, out_dir, built, simulator, writer, wall0, t_sim,
+                         record_html)
+            finally:
+                if built is not None:
+                    built.close()
+        if held:
+            summary.setdefault("signals_during_wrap_up", [signal_name(s) for s in held])
     return summary
+
+
+def _stopped_by(summary: dict, signum: int) -> None:
+    summary["reason"] = f"interrupted ({signal_name(signum)})"
+    summary["signal"] = signal_name(signum)
+
+
+def _wrap_up(summary: dict, scenario: Scenario, out_dir: Path, built, simulator,
+             writer: Optional[RunLogWriter], wall0: float, t_sim: float,
+             record_html: bool) -> None:
+    """The run folder from the log: the last samples drained, the log read
+    back (signals.npz), the summary (summary.json, and attached to the log,
+    which is then closed), replay.html and the plots. Each part that fails
+    is noted in the summary; none costs the others."""
+    wall = time.perf_counter() - wall0
+    if simulator is not None:
+        t_sim = simulator.get_context().get_time()
+    summary["simulated_s"] = t_sim
+    summary["wall_s"] = wall
+    summary["realtime_factor"] = t_sim / wall if wall > 0 else None
+    behind = live_behind_real_time(scenario, summary["realtime_factor"])
+    if behind:
+        summary.setdefault("warnings", []).append(behind)
+        print(f"\nicub-teleop: warning: {behind}", file=sys.stderr, flush=True)
+    signals = {}
+    if writer is not None:
+        # the signals first: a summary that fails never costs the log
+        try:
+            if simulator is not None:
+                drain_loggers(built.loggers, simulator.get_context(), writer)
+            writer.flush()
+            writer.sync()
+            signals = read_run_log(writer.path).signals
+            atomic_write_npz(out_dir / "signals.npz", signals)
+        except Exception as e:
+            summary["signals_error"] = f"{type(e).__name__}: {e}"
+        parts = (lambda: balance_summary(signals, scenario),
+                 lambda: teleop_run_summary(built, signals, scenario))
+        for part in parts if signals else ():
+            try:
+                summary.update(part())
+            except Exception as e:  # never lose the log over a summary bug
+                summary["summary_error"] = f"{type(e).__name__}: {e}"
+        try:
+            writer.close(summary)
+        except Exception as e:
+            summary["log_error"] = f"{type(e).__name__}: {e}"
+    atomic_write_json(out_dir / "summary.json", summary)
+    if signals and record_html:
+        try:
+            html = replay_html_from_log(out_dir, scenario, signals=signals)
+            if html is not None:
+                atomic_write_bytes(out_dir / "replay.html", html.encode())
+        except Exception as e:
+            summary["replay_error"] = f"{type(e).__name__}: {e}"
+            atomic_write_json(out_dir / "summary.json", summary)
+    if built is not None and built.teleop is not None and scenario.log.plots and signals:
+        try:
+            make_plots(out_dir, signals, summary)
+        except Exception as e:
+            summary["plot_error"] = f"{type(e).__name__}: {e}"
+            atomic_write_json(out_dir / "summary.json", summary)
 
 
 LIVE_BEHIND_RTF = 0.95  # a live run below this real-time factor gets a warning
@@ -233,9 +267,52 @@ def check_input(scenario: Scenario) -> Optional[HumanMotion]:
 
 
 # ---------------------------------------------------------------- CLI
+# what a run folder holds (anything else in an --out folder: not a run's)
+_RUN_FILES = ("scenario.yaml", "summary.json", "signals.npz", LOG_FILE, "replay.html")
+
+
+def _is_run_file(name: str) -> bool:
+    return name in _RUN_FILES or name.endswith((".png", ".tmp"))
+
+
+def prepare_out_dir(out: Optional[Path], overwrite: bool) -> None:
+    """--out: a folder that does not exist or is empty is used as it is; one
+    that holds a run is refused (RunFolderError, the folder untouched),
+    unless `overwrite`: then it is replaced. A folder holding anything but a
+    run's files is never replaced."""
+    if out is None or not out.exists():
+        return
+    if not out.is_dir():
+        raise RunFolderError(f"--out {out}: exists and is not a folder")
+    entries = sorted(p.name for p in out.iterdir())
+    if not entries:
+        return
+    if not overwrite:
+        raise RunFolderError(f"--out {out}: the folder is not empty ({', '.join(entries[:4])}"
+                             f"{', ...' if len(entries) > 4 else ''}); give a new folder, or "
+                             "--overwrite to replace that run")
+    foreign = [e for e in entries if not _is_run_file(e)]
+    if foreign:
+        raise RunFolderError(f"--out {out}: not a run folder (it holds {', '.join(foreign[:4])}"
+                             f"{', ...' if len(foreign) > 4 else ''}); --overwrite replaces a "
+                             "run folder only")
+    shutil.rmtree(out)
+
+
+def run_exit_code(summary: dict, fail_on_fall: bool = False) -> int:
+    """The command's exit code for a run's summary (endings.py)."""
+    if summary.get("completed"):
+        return EXIT_FELL if fail_on_fall and summary.get("fell") else EXIT_COMPLETED
+    sig = summary.get("signal")
+    if sig:
+        return exit_code_for_signal(getattr(signal.Signals, sig, signal.SIGINT))
+    return EXIT_FAILED
+
+
 def cli_run(args) -> int:
-    """`icub-teleop run`: the scenario, its flags and its input are checked
-    (check_input) before the plant is built."""
+    """`icub-teleop run`: the scenario, its flags, its input and the run
+    folder are checked (check_input, prepare_out_dir) before the plant is
+    built; the exit code says how the run ended (endings.py)."""
     scenario = load_scenario(args.scenario)
     if args.duration is not None:
         if not args.duration > 0:
@@ -243,11 +320,12 @@ def cli_run(args) -> int:
         scenario.duration_s = args.duration
     overrides = apply_cli_overrides(scenario, args)
     overrides["motion"] = check_input(scenario)
+    out_dir = Path(args.out) if args.out else None
+    prepare_out_dir(out_dir, getattr(args, "overwrite", False))
     meshcat = None
     if args.meshcat:
         meshcat = StartMeshcat()
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
-    out_dir = Path(args.out) if args.out else None
     summary = run_scenario(scenario, out_dir, meshcat=meshcat, progress=not args.quiet,
                            **overrides)
     if not args.quiet:
@@ -260,18 +338,21 @@ def cli_run(args) -> int:
         if k in summary:
             v = summary[k]
             print(f"  {k}: {v:.4g}" if isinstance(v, float) else f"  {k}: {v}")
-    for f in ("summary.json", "signals.npz", "replay.html"):
+    for f in ("summary.json", LOG_FILE, "signals.npz", "replay.html"):
         if (run_dir / f).exists():
             print(f"  {f}: {run_dir / f}")
     plots = sorted(p.name for p in run_dir.glob("*.png"))
     if plots:
         print(f"  plots: {', '.join(plots)}")
-    if meshcat is not None and sys.stdin.isatty():
+    if meshcat is not None and sys.stdin.isatty() and summary.get("signal") is None:
         input(f"Meshcat stays open at {meshcat.web_url()}; press Enter to quit. ")
+    code = run_exit_code(summary, getattr(args, "fail_on_fall", False))
     if not summary["completed"]:
         print(f"icub-teleop: run did not complete: {summary['reason']}", file=sys.stderr)
-        return 1
-    return 0
+    elif code == EXIT_FELL:
+        print(f"icub-teleop: the robot fell at {summary.get('fell_at_s')} s (--fail-on-fall)",
+              file=sys.stderr)
+    return code
 
 
 def apply_cli_overrides(scenario: Scenario, args) -> dict:

@@ -58,10 +58,23 @@ def _default_visualization() -> VisualizationConfig:
 
 @dataclass
 class LogConfig:
-    """What the run writes; period of the signal loggers [s]."""
+    """What the run writes.
+
+    period_s: the signal loggers' sample period [s].
+    chunk_s: the run log (log.mcap) is written in chunks of this much
+      simulated time [s], each flushed to disk when complete (0 < chunk_s
+      <= 1): after a crash the log holds everything but the last chunk.
+    replay_html: write replay.html, made from the log after the run: the
+      robot at the visualization's publish rate over the run's last
+      replay_max_s [s] (all of a shorter run; `icub-teleop replay-html` makes
+      any other window).
+    plots: write the plots (teleoperation runs).
+    """
 
     period_s: float = 0.004
+    chunk_s: float = 0.25
     replay_html: bool = True
+    replay_max_s: float = 120.0
     plots: bool = True
 
 
@@ -173,6 +186,10 @@ class Scenario:
                                 "(the plant is discrete)")
         if self.balance.period_s <= 0 or self.log.period_s <= 0:
             raise ScenarioError(f"scenario {self.name}: periods must be > 0")
+        if not 0 < self.log.chunk_s <= 1.0 or not self.log.replay_max_s > 0:
+            raise ScenarioError(f"scenario {self.name}: need 0 < log.chunk_s <= 1 s and "
+                                f"log.replay_max_s > 0, got {self.log.chunk_s}, "
+                                f"{self.log.replay_max_s}")
         m = self.motion
         if m.start_s < 0 or m.end_s < 0 or (m.end_s and m.end_s <= m.start_s):
             raise ScenarioError(f"scenario {self.name}: need 0 <= motion.start_s < motion.end_s "

@@ -14,12 +14,14 @@ import numpy as np
 
 from ..balance.monitor import SLICES as BAL
 from ..balance.support_summary import support_phase_summary
-from ..robot.icub import JOINT_NAMES, IcubModel, upper_body_indices
+from ..robot.icub import JOINT_NAMES, IcubModel, load_robot_config, upper_body_indices
+from ..robot.station import MakeKinematicPlant
 from .diagrams import BuiltDiagram
 from .robustness import command_summary, input_summary
 from .scenario import Scenario
 
-__all__ = ["balance_summary", "progress_text", "teleop_run_summary", "teleop_summary"]
+__all__ = ["balance_summary", "progress_text", "rebuilt_summary", "teleop_run_summary",
+           "teleop_summary"]
 
 
 def balance_summary(signals: dict, scenario: Scenario) -> dict:
@@ -120,6 +122,28 @@ def teleop_run_summary(built: BuiltDiagram, signals: dict, scenario: Scenario) -
     out["input"].update(input_summary(signals, built.teleop.source, until_s=reached))
     out["command"] = command_summary(signals, icub.q_lower, icub.q_upper, icub.v_limit,
                                      scenario.safety, list(JOINT_NAMES))
+    return out
+
+
+def rebuilt_summary(signals: dict, scenario: Scenario, run_dir: str) -> dict:
+    """The summary of a run that ended without its wrap-up (SIGKILL, a
+    crash), from the signals of its log: `completed: false`, the figures of
+    balance_summary and, for teleoperation, teleop_summary with the input's
+    and the command's figures (without the live receiver's counters and the
+    replay's injected faults, which only the running process knew)."""
+    ends = [float(signals[k][-1]) for k in signals if k.endswith(".t") and signals[k].size]
+    out: dict = {"scenario": scenario.name, "completed": False,
+                 "reason": "the run ended without its wrap-up (killed or crashed); "
+                           "summary rebuilt from its log",
+                 "run_dir": str(run_dir), "simulated_s": max(ends) if ends else 0.0,
+                 "rebuilt_from_log": True}
+    out.update(balance_summary(signals, scenario))
+    if scenario.mode == "teleop" and "q_cmd" in signals:
+        _, icub = MakeKinematicPlant(load_robot_config(robot=scenario.robot))
+        out.update(teleop_summary(signals, scenario, icub))
+        out["input"].update(input_summary(signals))
+        out["command"] = command_summary(signals, icub.q_lower, icub.q_upper, icub.v_limit,
+                                         scenario.safety, list(JOINT_NAMES))
     return out
 
 

@@ -1,0 +1,125 @@
+"""replay.html: a self-contained Meshcat recording of the robot, made after
+the run from its log, so that a run of any length keeps nothing of it in
+memory and writes an HTML a browser opens.
+
+`replay_html(t, q, robot, fps)` animates configurations q (K, nq) at times t
+[s]; `replay_html_from_log(run_dir, ...)` takes them from a run's log (the
+`plant_state` signal's positions) over a window [start, end] [s] at `fps`
+frames per second (default: the scenario's visualization rate; the run's
+last `log.replay_max_s` seconds); `icub-teleop replay-html RUN [--start S]
+[--end S] [--fps F]` writes one for any window of a log.
+"""
+
+import copy
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+from ..errors import RunFolderError, UsageError
+from ..robot.icub import load_robot_config
+from ..robot.station import AddKinematicStation
+from .meshcat_viz import offline_meshcat, set_default_camera
+from .run_folder import atomic_write_bytes
+from .run_log import load_run
+from .scenario import Scenario, load_scenario
+
+__all__ = ["cli_replay_html", "replay_html", "replay_html_from_log", "replay_window"]
+
+
+def replay_html(t: np.ndarray, q: np.ndarray, robot: str, fps: float) -> Optional[str]:
+    """A self-contained Meshcat recording (HTML) of the robot `robot`
+    following configurations q (K, nq) at times t (K,) [s], published at
+    `fps` frames per second; the recording's time 0 is t[0]. None without
+    Meshcat."""
+    meshcat = offline_meshcat()
+    if meshcat is None:
+        return None
+    t = np.asarray(t, dtype=float) - float(t[0])
+    q = np.asarray(q, dtype=float)
+    if len(t) < 2:
+        t, q = np.r_[t, t[-1] + 1e-3], np.vstack([q, q])
+    builder = DiagramBuilder()
+    station = AddKinematicStation(builder, load_robot_config(robot=robot))
+    source = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(t, q.T)))
+    builder.Connect(source.get_output_port(), station.to_geometry_pose.get_input_port())
+    set_default_camera(meshcat)
+    viz = MeshcatVisualizer.AddToBuilder(
+        builder, station.scene_graph, meshcat,
+        MeshcatVisualizerParams(publish_period=1.0 / fps, role=Role.kIllustration))
+    sim = Simulator(builder.Build())
+    viz.StartRecording(False)
+    sim.Initialize()
+    sim.AdvanceTo(float(t[-1]))
+    viz.StopRecording()
+    viz.PublishRecording()
+    return meshcat.StaticHtml()
+
+
+def replay_window(t_first: float, t_last: float, start: Optional[float], end: Optional[float],
+                  max_s: Optional[float]) -> tuple[float, float]:
+    """The window [a, b] [s] of a log spanning [t_first, t_last]: from start
+    (default: max_s before the end, or the beginning) to end (default the end)."""
+    b = t_last if end is None else min(float(end), t_last)
+    if start is not None:
+        a = max(float(start), t_first)
+    elif max_s is not None:
+        a = max(t_first, b - float(max_s))
+    else:
+        a = t_first
+    if not b > a:
+        raise UsageError(f"the window [{start}, {end}] s holds no part of the log "
+                         f"[{t_first:.3f}, {t_last:.3f}] s")
+    return a, b
+
+
+def _scenario_of(run_dir: Path) -> Scenario:
+    path = run_dir / "scenario.yaml"
+    if not path.is_file():
+        raise RunFolderError(f"{run_dir}: no scenario.yaml (is it a run folder?)")
+    return load_scenario(str(path))
+
+
+def replay_html_from_log(run_dir, scenario: Optional[Scenario] = None, *,
+                         start: Optional[float] = None, end: Optional[float] = None,
+                         fps: Optional[float] = None, signals: Optional[dict] = None
+                         ) -> Optional[str]:
+    """replay.html of a run folder's log over [start, end] [s] (default the
+    last scenario.log.replay_max_s seconds) at fps (default the scenario's
+    visualization rate). signals: the run's plant_state already loaded."""
+    run_dir = Path(run_dir)
+    scenario = scenario if scenario is not None else _scenario_of(run_dir)
+    if signals is None or "plant_state" not in signals:
+        signals = load_run(run_dir, names=["plant_state"])
+    if "plant_state" not in signals or signals["plant_state.t"].size == 0:
+        raise RunFolderError(f"{run_dir}: the log has no plant_state samples")
+    t_all = signals["plant_state.t"]
+    fps = float(fps) if fps is not None else 1.0 / scenario.visualization.publish_period
+    if not fps > 0:
+        raise UsageError(f"--fps must be > 0, got {fps}")
+    max_s = scenario.log.replay_max_s if start is None else None
+    a, b = replay_window(float(t_all[0]), float(t_all[-1]), start, end, max_s)
+    sel = (t_all >= a - 1e-12) & (t_all <= b + 1e-12)
+    nq = int(round(signals["plant_state"].shape[0] + 1) // 2)  # [q (nq), v (nq - 1)]
+    q = signals["plant_state"][:nq, sel].T
+    return replay_html(t_all[sel], q, scenario.robot, fps)
+
+
+def cli_replay_html(args) -> int:
+    """`icub-teleop replay-html RUN [--start S] [--end S] [--fps F] [--out FILE]`."""
+    run_dir = Path(args.run_dir)
+    if not run_dir.is_dir():
+        raise RunFolderError(f"{run_dir}: no such run folder")
+    scenario = copy.deepcopy(_scenario_of(run_dir))
+    html = replay_html_from_log(run_dir, scenario, start=args.start, end=args.end, fps=args.fps)
+    if html is None:
+        raise RunFolderError("Meshcat could not start: no replay.html written")
+    out = Path(args.out) if args.out else run_dir / "replay.html"
+    atomic_write_bytes(out, html.encode())
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB)")
+    return 0

@@ -1,0 +1,573 @@
+"""The run log: every logged signal streamed to disk as the run goes, and
+read back (`load_run`).
+
+The file is ``<run>/log.mcap``, MCAP (https://mcap.dev/spec), which Foxglove
+and the ROS 2 tools read:
+- one channel per signal, topic ``/<name>``, message encoding ``cdr``,
+  schema encoding ``ros2msg``: ``float64 t`` (the sample's simulated time
+  [s], exact) then one ``float64`` field per row of the signal, named, its
+  unit in a comment. The channel's metadata holds the same as JSON:
+  ``names``, ``units`` (lists, one per row) and ``rows``.
+- one message per sample; log and publish time = round(t * 1e9) [ns of
+  simulated time].
+- chunks compressed with zstd, each holding the samples of at most
+  `LogConfig.chunk_s` (<= 1 s) of simulated time, written and flushed to
+  the operating system as soon as they are complete (fsync at most once a
+  second of wall time): after a crash or SIGKILL the file is readable up to
+  its last complete chunk (`read_run_log` stops at a truncated tail).
+- attachments: ``scenario.yaml`` (the resolved scenario) at the start,
+  ``summary.json`` when the run ends; metadata ``run``: the package version,
+  the scenario's name and the wall-clock start (UTC, ISO 8601).
+
+`RunLogWriter` writes the file; `drain_loggers` moves the samples Drake's
+VectorLogSinks hold into it and clears them, so that a run keeps at most one
+chunk of samples in memory whatever its length. `read_run_log` reads
+everything back, `load_run(run_dir)` the signals in the layout of
+signals.npz: ``(rows, N)`` arrays by name, ``<name>.t`` their sample times
+[s] (bit for bit the values the loggers held).
+"""
+
+import json
+import os
+import queue
+import re
+import threading
+import time
+import zlib
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Iterable, Optional, Sequence
+
+import numpy as np
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
+
+from ..errors import RunFolderError
+
+__all__ = ["LOG_FILE", "RunLog", "RunLogWriter", "SignalFields", "drain_loggers", "load_run",
+           "read_run_log", "write_signals"]
+
+LOG_FILE = "log.mcap"
+_MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
+_CDR_LE = b"\x00\x01\x00\x00"  # CDR encapsulation header, little-endian
+_PREFIX = 1 + 8 + 2 + 4 + 8 + 8  # a message record's opcode, length, channel, sequence, times
+_ZSTD_LEVEL = 2  # the squat's log: levels 1, 2, 3 give 353, 342, 355 kB per s
+_QUEUE_CHUNKS = 8  # chunks waiting for the writer thread (bounds the memory)
+_NS = 1e9
+
+
+@dataclass
+class SignalFields:
+    """Names and units of a signal's rows (the schema's fields)."""
+
+    names: list[str]
+    units: list[str]
+
+    @staticmethod
+    def generic(rows: int) -> "SignalFields":
+        return SignalFields([f"x{i}" for i in range(rows)], [""] * rows)
+
+
+def _field_name(text: str, taken: set) -> str:
+    """A ROS 2 message field name ([a-z][a-z0-9_]*, no double or trailing
+    underscore), unique among `taken`."""
+    s = re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")
+    s = re.sub(r"_+", "_", s) or "x"
+    if not s[0].isalpha():
+        s = "f_" + s
+    name, k = s, 1
+    while name in taken or name == "t":
+        name, k = f"{s}_{k}", k + 1
+    taken.add(name)
+    return name
+
+
+def ros2msg_schema(name: str, fields: SignalFields) -> bytes:
+    taken: set = set()
+    lines = [f"# {name}: one sample of the signal; t is its simulated time",
+             "float64 t  # s"]
+    for label, unit in zip(fields.names, fields.units):
+        fname = _field_name(label, taken)
+        lines.append(f"float64 {fname}" + (f"  # {unit}" if unit else ""))
+    return ("\n".join(lines) + "\n").encode()
+
+
+def _message_dtype(rows: int) -> np.dtype:
+    """One message record of a signal with `rows` rows, packed."""
+    return np.dtype([("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"),
+                     ("log_time", "<u8"), ("publish_time", "<u8"), ("cdr", "V4"),
+                     ("t", "<f8"), ("x", "<f8", (rows,))])
+
+
+@dataclass
+class _Channel:
+    id: int
+    name: str
+    rows: int
+    dtype: np.dtype
+    count: int = 0  # messages written
+
+
+class RunLogWriter:
+    """Writes log.mcap (see the module docstring). One run loop calls it; a
+    thread of its own compresses the chunks and writes the file, in the
+    order of the calls (at most _QUEUE_CHUNKS chunks wait for it: a slow
+    disk slows the run down, it never grows the memory).
+
+    add_signal(name, rows, fields): declare a signal (before its first write);
+    write(name, t, data): t (N,) [s], data (rows, N): appended to the chunk
+      in progress;
+    flush(): the chunk in progress written and flushed (call it at most
+      every chunk_s of simulated time);
+    attach(name, media_type, data): an attachment;
+    close(summary): the last chunk, summary.json attached, the index and the
+      footer (a file without them is still readable, up to its last chunk).
+    """
+
+    def __init__(self, path: Path, *, scenario_yaml: Optional[str] = None,
+                 metadata: Optional[dict] = None, fsync_period_s: float = 1.0):
+        self.path = Path(path)
+        self._f = open(self.path, "wb")
+        self._channels: dict[str, _Channel] = {}
+        self._schemas: list[Schema] = []
+        self._channel_records: list[Channel] = []
+        # written by the writer thread, read after it has finished
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._attachment_indexes: list[AttachmentIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._pending: list[bytes] = []
+        self._pending_t = [None, None]  # log times [ns] of the chunk in progress
+        self._counts: dict[int, int] = {}
+        self._stats_t = [None, None]
+        self._messages = 0
+        self._fsync_period_s = fsync_period_s
+        self._last_fsync = time.monotonic()
+        self._error: Optional[BaseException] = None
+        self._queue: queue.Queue = queue.Queue(maxsize=_QUEUE_CHUNKS)
+        self._thread = threading.Thread(target=self._run, name="run-log-writer", daemon=True)
+        self.closed = False
+        self._thread.start()
+        self._submit(self._write_raw, _MAGIC)
+        self._submit(self._write_record, Header(profile="", library="icub_teleop run log"), None)
+        if metadata:
+            self.add_metadata("run", metadata)
+        if scenario_yaml is not None:
+            self.attach("scenario.yaml", "application/yaml", scenario_yaml.encode())
+        self._submit(self._sync, False)
+
+    # ---- the writer thread: owns the file
+    def _run(self) -> None:
+        self._compress = zstandard.ZstdCompressor(level=_ZSTD_LEVEL)  # this thread's
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            fn, args = item
+            if self._error is not None:
+                continue
+            try:
+                fn(*args)
+            except BaseException as e:  # reported by the next call of the run loop
+                self._error = e
+
+    def _submit(self, fn, *args) -> None:
+        if self._error is not None:
+            raise RuntimeError(f"{self.path}: the run log could not be written: "
+                               f"{type(self._error).__name__}: {self._error}") from self._error
+        self._queue.put((fn, args))
+
+    def _write_raw(self, data: bytes) -> None:
+        self._f.write(data)
+
+    def _write_record(self, record, index_list) -> None:
+        rb = RecordBuilder()
+        record.write(rb)
+        raw = rb.end()
+        offset = self._f.tell()
+        self._f.write(raw)
+        if isinstance(record, Metadata):
+            self._metadata_indexes.append(MetadataIndex(offset=offset, length=len(raw),
+                                                        name=record.name))
+        elif isinstance(record, Attachment):
+            self._attachment_indexes.append(AttachmentIndex(
+                offset=offset, length=len(raw), create_time=record.create_time,
+                log_time=record.log_time, data_size=len(record.data), name=record.name,
+                media_type=record.media_type))
+
+    def _write_chunk(self, parts: list, t0: int, t1: int) -> None:
+        raw = b"".join(parts)
+        data = self._compress.compress(raw)
+        chunk = Chunk(compression="zstd", data=data, message_start_time=t0,
+                      message_end_time=t1, uncompressed_crc=zlib.crc32(raw),
+                      uncompressed_size=len(raw))
+        rb = RecordBuilder()
+        chunk.write(rb)
+        record = rb.end()
+        offset = self._f.tell()
+        self._f.write(record)
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=t0, message_end_time=t1, chunk_start_offset=offset,
+            chunk_length=len(record), message_index_offsets={}, message_index_length=0,
+            compression="zstd", compressed_size=len(data), uncompressed_size=len(raw)))
+        self._sync(False)
+
+    def _sync(self, force: bool) -> None:
+        """Flush to the operating system (enough for a crash or SIGKILL);
+        fsync when forced or after fsync_period_s (a power cut)."""
+        self._f.flush()
+        now = time.monotonic()
+        if force or now - self._last_fsync >= self._fsync_period_s:
+            os.fsync(self._f.fileno())
+            self._last_fsync = now
+
+    # ---- the run loop's calls
+    def add_signal(self, name: str, rows: int, fields: Optional[SignalFields] = None) -> None:
+        if name in self._channels:
+            return
+        fields = fields if fields is not None and len(fields.names) == rows \
+            else SignalFields.generic(rows)
+        schema = Schema(id=len(self._schemas) + 1, name=f"icub_teleop/{name}",
+                        encoding="ros2msg", data=ros2msg_schema(name, fields))
+        channel = Channel(id=len(self._channel_records) + 1, topic=f"/{name}",
+                          message_encoding="cdr", schema_id=schema.id,
+                          metadata={"signal": name, "rows": str(rows),
+                                    "names": json.dumps(fields.names),
+                                    "units": json.dumps(fields.units)})
+        self._submit(self._write_record, schema, None)
+        self._submit(self._write_record, channel, None)
+        self._schemas.append(schema)
+        self._channel_records.append(channel)
+        self._channels[name] = _Channel(channel.id, name, rows, _message_dtype(rows))
+        self._counts[channel.id] = 0
+
+    def add_metadata(self, name: str, data: dict) -> None:
+        record = Metadata(name=name, metadata={str(k): str(v) for k, v in data.items()})
+        self._submit(self._write_record, record, None)
+
+    def attach(self, name: str, media_type: str, data: bytes, t_s: float = 0.0) -> None:
+        record = Attachment(create_time=int(time.time() * _NS), log_time=int(round(t_s * _NS)),
+                            name=name, media_type=media_type, data=data)
+        self._submit(self._write_record, record, None)
+
+    def write(self, name: str, t: np.ndarray, data: np.ndarray) -> None:
+        """Samples of signal `name`: t (N,) [s], data (rows, N)."""
+        t = np.asarray(t, dtype=float)
+        n = t.size
+        if n == 0:
+            return
+        ch = self._channels.get(name)
+        if ch is None:
+            self.add_signal(name, int(np.shape(data)[0]))
+            ch = self._channels[name]
+        rec = np.empty(n, dtype=ch.dtype)
+        rec["op"] = int(Opcode.MESSAGE)
+        rec["len"] = ch.dtype.itemsize - 9
+        rec["ch"] = ch.id
+        rec["seq"] = (np.arange(ch.count, ch.count + n) % 2**32).astype(np.uint32)
+        ns = np.rint(t * _NS).astype(np.uint64)
+        rec["log_time"] = ns
+        rec["publish_time"] = ns
+        rec["cdr"] = np.frombuffer(_CDR_LE, dtype="V4")[0]
+        rec["t"] = t
+        rec["x"] = np.asarray(data, dtype=float).T
+        ch.count += n
+        self._counts[ch.id] += n
+        self._messages += n
+        self._pending.append(rec.tobytes())
+        lo, hi = int(ns.min()), int(ns.max())
+        for box in (self._pending_t, self._stats_t):
+            box[0] = lo if box[0] is None else min(box[0], lo)
+            box[1] = hi if box[1] is None else max(box[1], hi)
+
+    def flush(self) -> None:
+        """Hand the chunk in progress (if any) to the writer thread."""
+        if self._pending:
+            parts, self._pending = self._pending, []
+            t0, t1 = self._pending_t
+            self._pending_t = [None, None]
+            self._submit(self._write_chunk, parts, t0, t1)
+
+    def sync(self) -> None:
+        """Wait until everything handed over so far is in the file."""
+        done = threading.Event()
+        self._submit(done.set)
+        done.wait()
+        self._submit(lambda: None)  # raises the writer thread's error, if any
+
+    def _finish(self) -> None:
+        self._queue.put(None)
+        self._thread.join()
+
+    def close(self, summary: Optional[dict] = None) -> None:
+        """The last chunk, summary.json (when given), then DataEnd, the
+        summary section (schemas, channels, statistics, indexes) and the
+        footer."""
+        if self.closed:
+            return
+        self.flush()
+        if summary is not None:
+            self.attach("summary.json", "application/json",
+                        json.dumps(summary, indent=2, default=_json_default).encode())
+        self._finish()
+        self.closed = True
+        try:
+            if self._error is not None:
+                raise RuntimeError(f"{self.path}: the run log could not be written: "
+                                   f"{type(self._error).__name__}: {self._error}")
+            self._write_summary_section()
+        finally:
+            self._f.close()
+
+    def _write_summary_section(self) -> None:
+        self._write_record(DataEnd(data_section_crc=0), None)
+        summary_start = self._f.tell()
+        rb = RecordBuilder()
+        offsets = []
+
+        def group(opcode, records):
+            start = rb.count
+            for r in records:
+                r.write(rb)
+            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
+                                         group_length=rb.count - start))
+
+        group(Opcode.SCHEMA, self._schemas)
+        group(Opcode.CHANNEL, self._channel_records)
+        group(Opcode.STATISTICS, [Statistics(
+            message_count=self._messages, schema_count=len(self._schemas),
+            channel_count=len(self._channel_records),
+            attachment_count=len(self._attachment_indexes),
+            metadata_count=len(self._metadata_indexes), chunk_count=len(self._chunk_indexes),
+            message_start_time=self._stats_t[0] or 0, message_end_time=self._stats_t[1] or 0,
+            channel_message_counts=dict(self._counts))])
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.ATTACHMENT_INDEX, self._attachment_indexes)
+        group(Opcode.METADATA_INDEX, self._metadata_indexes)
+        offset_start = summary_start + rb.count
+        for o in offsets:
+            o.write(rb)
+        data = rb.end()
+        crc = zlib.crc32(data)
+        crc = zlib.crc32(bytes([Opcode.FOOTER]) + (20).to_bytes(8, "little")
+                         + summary_start.to_bytes(8, "little")
+                         + offset_start.to_bytes(8, "little"), crc)
+        self._f.write(data)
+        self._write_record(Footer(summary_start=summary_start,
+                                  summary_offset_start=offset_start, summary_crc=crc), None)
+        self._f.write(_MAGIC)
+        self._sync(True)
+
+    def abandon(self) -> None:
+        """Close the file as it is, without its index and footer (its
+        complete chunks stay readable)."""
+        if not self.closed:
+            self.flush()
+            self._finish()
+            self.closed = True
+            self._f.close()
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+def drain_loggers(loggers: dict, context, writer: Optional[RunLogWriter],
+                  keep: Optional[dict] = None) -> None:
+    """Move every VectorLogSink's samples (loggers: by signal name) into
+    `writer` (and, when given, append them to `keep`: name -> list of
+    (t, data)), then clear the sink's log: memory holds at most what was
+    logged since the previous drain."""
+    for name, logger in loggers.items():
+        log = logger.FindMutableLog(context)
+        if log.num_samples() == 0:
+            continue
+        t = log.sample_times()
+        data = log.data()
+        if writer is not None:
+            writer.write(name, t, data)
+        if keep is not None:
+            keep.setdefault(name, []).append((t.copy(), data.copy()))
+        log.Clear()
+
+
+def write_signals(writer: RunLogWriter, signals: dict, chunk_s: float) -> None:
+    """Signals held in memory ((rows, N) and `<name>.t`, as signals.npz)
+    into `writer`, one chunk per chunk_s [s] of simulated time."""
+    names = [k for k in signals if not k.endswith(".t")]
+    for name in names:
+        writer.add_signal(name, int(signals[name].shape[0]))
+    ends = [float(signals[f"{k}.t"][-1]) for k in names if signals[f"{k}.t"].size]
+    t_end = max(ends) if ends else 0.0
+    k = 0
+    while True:
+        lo, hi = k * chunk_s, (k + 1) * chunk_s
+        for name in names:
+            t = signals[f"{name}.t"]
+            sel = (t >= lo) & (t < hi) if k else t < hi
+            if sel.any():
+                writer.write(name, t[sel], signals[name][:, sel])
+        writer.flush()
+        if hi > t_end:
+            break
+        k += 1
+
+
+# ------------------------------------------------------------------ reading
+@dataclass
+class RunLog:
+    """What a log.mcap holds.
+
+    signals: (rows, N) arrays by name and `<name>.t` [s] (signals.npz's layout);
+    fields: names and units of each signal's rows;
+    attachments: by name (scenario.yaml, summary.json when the run ended);
+    metadata: by record name;
+    complete: the file has its footer (the run's wrap-up closed it);
+    t_end_s: the last sample time of any signal [s] (None: no sample).
+    """
+
+    signals: dict = field(default_factory=dict)
+    fields: dict = field(default_factory=dict)
+    attachments: dict = field(default_factory=dict)
+    metadata: dict = field(default_factory=dict)
+    complete: bool = False
+    t_end_s: Optional[float] = None
+
+    def summary(self) -> Optional[dict]:
+        raw = self.attachments.get("summary.json")
+        return json.loads(raw) if raw is not None else None
+
+
+def _parse_chunk(data: bytes, channels: dict, out: dict, wanted) -> None:
+    """Append the messages of one decompressed chunk to out[name] (lists of
+    (k, rows + 1) arrays: t then the rows); runs of consecutive messages of
+    one channel are read as one numpy view."""
+    p, n = 0, len(data)
+    while p + 9 <= n:
+        op = data[p]
+        length = int.from_bytes(data[p + 1:p + 9], "little")
+        rec = 9 + length
+        if op != Opcode.MESSAGE or p + 11 > n:
+            p += rec
+            continue
+        cid = int.from_bytes(data[p + 9:p + 11], "little")
+        ch = channels.get(cid)
+        if ch is None or ch.dtype.itemsize != rec:
+            p += rec
+            continue
+        kmax = (n - p) // rec
+        view = np.frombuffer(data, dtype=ch.dtype, count=kmax, offset=p)
+        ok = (view["op"] == Opcode.MESSAGE) & (view["len"] == length) & (view["ch"] == cid)
+        k = kmax if ok.all() else int(np.argmin(ok))
+        if wanted is None or ch.name in wanted:
+            block = np.empty((k, ch.rows + 1))
+            block[:, 0] = view["t"][:k]
+            block[:, 1:] = view["x"][:k]
+            out.setdefault(ch.name, []).append(block)
+        p += k * rec
+
+
+def read_run_log(path: Path, names: Optional[Iterable[str]] = None) -> RunLog:
+    """Everything in a log.mcap, up to its last complete record (a file cut
+    short by a crash or SIGKILL reads up to its last chunk). names: only
+    these signals (default all)."""
+    wanted = None if names is None else set(names)
+    out = RunLog()
+    channels: dict = {}
+    blocks: dict = {}
+    with open(path, "rb") as f:
+        reader = StreamReader(f, skip_magic=False, emit_chunks=True, record_size_limit=None)
+        try:
+            for record in reader.records:
+                if isinstance(record, Channel):
+                    rows = int(record.metadata.get("rows", "0"))
+                    name = record.metadata.get("signal", record.topic.lstrip("/"))
+                    channels[record.id] = _Channel(record.id, name, rows, _message_dtype(rows))
+                    names_ = json.loads(record.metadata.get("names", "[]"))
+                    units = json.loads(record.metadata.get("units", "[]"))
+                    out.fields[name] = SignalFields(names_, units)
+                    if wanted is None or name in wanted:
+                        blocks.setdefault(name, [])
+                elif isinstance(record, Chunk):
+                    stream, size = get_chunk_data_stream(record, validate_crc=True)
+                    _parse_chunk(stream.read(size), channels, blocks, wanted)
+                elif isinstance(record, Attachment):
+                    out.attachments[record.name] = record.data
+                elif isinstance(record, Metadata):
+                    out.metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, (DataEnd, Footer)):
+                    out.complete = out.complete or isinstance(record, Footer)
+                    if isinstance(record, DataEnd):
+                        break  # the summary section repeats what was read
+        except (McapError, EOFError, ValueError, OSError, zstandard.ZstdError):
+            pass  # a truncated tail: everything before it was read
+    t_end = None
+    for cid, ch in channels.items():
+        if ch.name not in blocks:
+            continue
+        parts = blocks[ch.name]
+        block = np.concatenate(parts) if parts else np.empty((0, ch.rows + 1))
+        out.signals[ch.name] = np.ascontiguousarray(block[:, 1:].T)
+        out.signals[f"{ch.name}.t"] = block[:, 0].copy()
+        if block.shape[0]:
+            t_end = max(t_end or -np.inf, float(block[-1, 0]))
+    out.t_end_s = t_end
+    if not out.complete:
+        out.complete = _has_footer(path)
+    return out
+
+
+def _has_footer(path: Path) -> bool:
+    with open(path, "rb") as f:
+        f.seek(0, os.SEEK_END)
+        if f.tell() < 2 * len(_MAGIC):
+            return False
+        f.seek(-len(_MAGIC), os.SEEK_END)
+        return f.read() == _MAGIC
+
+
+def load_run(run_dir, names: Optional[Sequence[str]] = None) -> dict[str, np.ndarray]:
+    """The signals of a run folder, as signals.npz holds them: (rows, N)
+    arrays by name and `<name>.t` their sample times [s]. Read from its
+    log.mcap (up to its last complete chunk), else from its signals.npz.
+    names: only these signals (default all)."""
+    run_dir = Path(run_dir)
+    log = run_dir / LOG_FILE
+    if log.is_file():
+        return read_run_log(log, names).signals
+    npz = run_dir / "signals.npz"
+    if not npz.is_file():
+        raise RunFolderError(f"{run_dir}: neither {LOG_FILE} nor signals.npz (is it a run "
+                             "folder?)")
+    with np.load(npz) as z:
+        keys = z.files if names is None else [k for n in names for k in (n, f"{n}.t")]
+        return {k: z[k] for k in keys if k in z.files}
+
+
+def run_metadata(scenario_name: str, version: str) -> dict:
+    return {"package": "icub_teleop", "version": version, "scenario": scenario_name,
+            "started_utc": datetime.now(timezone.utc).isoformat()}
