@@ -67,7 +67,7 @@ def test_ctrl_c_to_the_cli_leaves_summary_and_signals(tmp_path):
             proc.kill()
             proc.communicate()
     err = (err + rest).decode()
-    assert proc.returncode == 1, err
+    assert proc.returncode == 130, err  # 128 + SIGINT
     assert "Traceback" not in err and "run did not complete: interrupted (SIGINT)" in err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["reason"] == "interrupted (SIGINT)"

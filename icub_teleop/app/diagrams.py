@@ -57,6 +57,7 @@ from .disturbance import BasePush
 from .meshcat_viz import TeleopVisualizer, set_default_camera
 from .robustness import controller_hold_monitor
 from .scenario import Scenario, load_scenario, load_scenario_motion
+from .stage_stamps import StageStamps
 
 __all__ = ["BuiltDiagram", "MakeDiagram", "MakeStandDiagram", "MakeTeleopDiagram",
            "TeleopSystems"]
@@ -287,6 +288,17 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None, *,
         "support_polygon": monitor.GetOutputPort("support_polygon_vertices"),
         "plant_state": state_port,
     }
+    if scenario.log.stage_stamps == "always" or (scenario.log.stage_stamps == "live"
+                                                 and scenario.motion.is_live):
+        # added after every other system: its handlers run after theirs
+        lead = src_cfg.latch_lead_s if scenario.motion.is_live else 0.0
+        stamps = builder.AddSystem(StageStamps(
+            source_period_s=src_cfg.period_s,
+            source_offset_s=src_cfg.period_s - lead if lead > 0 else 0.0,
+            mapper_period_s=scenario.retargeting.period_s,
+            controller_period_s=scenario.controller.period_s, live=scenario.motion.is_live))
+        builder.Connect(source.GetOutputPort("status"), stamps.GetInputPort("source_status"))
+        logged["stage_stamps"] = stamps.GetOutputPort("stamps")
     loggers = {}
     for name, port in logged.items():
         loggers[name] = LogVectorOutput(port, builder, period)

@@ -1,20 +1,29 @@
 """Run a scenario and write its run folder.
 
 `run_scenario(scenario, out_dir)` builds the scenario's diagram
-(diagrams.MakeDiagram), simulates it for its duration and writes, atomically
-(run_folder) and whatever ends the run (the end, Ctrl-C, an exception in a
-system, a Simulator monitor such as robustness.controller_hold_monitor; then
-summary.json has `completed: false` and the `reason`, and signals.npz what
-was logged so far):
-  scenario.yaml  the resolved scenario (yaml_dump_typed)
-  summary.json   figures of merit (`fell`, `completed`, ...: summary.py)
-  signals.npz    every logged signal, with `<name>.t` sample times
-  replay.html    a self-contained Meshcat recording (when enabled)
+(diagrams.MakeDiagram) and simulates it for its duration in chunks of
+`log.chunk_s` simulated seconds; after each chunk the loggers' samples go to
+the run log and are cleared (run_log.drain_loggers), so that memory stays
+flat whatever the run's length. Whatever ends the run (the end, SIGINT,
+SIGTERM or SIGHUP, an exception in a system, a Simulator monitor such as
+robustness.controller_hold_monitor; then summary.json has `completed:
+false`, the `reason` and, for a signal, `signal`), the wrap-up writes,
+atomically (run_folder) and with the stop signals held (endings.py):
+  scenario.yaml  the resolved scenario (yaml_dump_typed), first of all
+  log.mcap       the run log, written as the run goes (run_log.py)
+  signals.npz    every logged signal, with `<name>.t` sample times, read
+                 back from the log
+  summary.json   figures of merit (`fell`, `completed`, ...: summary.py),
+                 also attached to the log
+  replay.html    a Meshcat recording made from the log (replay.py)
   *.png          plots (teleop runs: plots.py)
 A kinematic replay with nothing to watch live runs the kinematic fast path
-(kinematic.run_kinematic) instead of a Simulator.
-"""
+(kinematic.run_kinematic) instead of a Simulator; it writes the same files.
 
+`cli_run` (`icub-teleop run`) checks the scenario, its flags, its input and
+the --out folder before anything is built, and returns the exit code of
+endings.py.
+"""
 import functools
 import shutil
 import signal
@@ -151,8 +160,9 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
             finally:
                 if built is not None:
                     built.close()
-        if held:
-            summary.setdefault("signals_during_wrap_up", [signal_name(s) for s in held])
+        if held:  # noted, the files being whole
+            summary["signals_during_wrap_up"] = [signal_name(s) for s in held]
+            atomic_write_json(out_dir / "summary.json", summary)
     return summary
 
 

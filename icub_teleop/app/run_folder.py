@@ -2,7 +2,8 @@
 reader never sees half a file, whatever ends the run.
 
 The folder of one run (``logs/<scenario>-<UTC>`` by default) holds
-scenario.yaml, summary.json, signals.npz, replay.html and the plots.
+scenario.yaml, log.mcap (streamed, run_log.py), summary.json, signals.npz,
+replay.html and the plots.
 """
 
 import io

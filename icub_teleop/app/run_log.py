@@ -31,6 +31,7 @@ import json
 import os
 import queue
 import re
+import struct
 import threading
 import time
 import zlib
@@ -523,7 +524,7 @@ def read_run_log(path: Path, names: Optional[Iterable[str]] = None) -> RunLog:
                     out.complete = out.complete or isinstance(record, Footer)
                     if isinstance(record, DataEnd):
                         break  # the summary section repeats what was read
-        except (McapError, EOFError, ValueError, OSError, zstandard.ZstdError):
+        except (McapError, EOFError, ValueError, OSError, struct.error, zstandard.ZstdError):
             pass  # a truncated tail: everything before it was read
     t_end = None
     for cid, ch in channels.items():

@@ -69,6 +69,9 @@ class LogConfig:
       replay_max_s [s] (all of a shorter run; `icub-teleop replay-html` makes
       any other window).
     plots: write the plots (teleoperation runs).
+    stage_stamps: log the wall-clock time at which each stage handled the
+      operator's sample (app/stage_stamps.py, signal `stage_stamps`):
+      "live" (live runs only), "always" or "never".
     """
 
     period_s: float = 0.004
@@ -76,6 +79,7 @@ class LogConfig:
     replay_html: bool = True
     replay_max_s: float = 120.0
     plots: bool = True
+    stage_stamps: str = "live"
 
 
 @dataclass
@@ -186,6 +190,9 @@ class Scenario:
                                 "(the plant is discrete)")
         if self.balance.period_s <= 0 or self.log.period_s <= 0:
             raise ScenarioError(f"scenario {self.name}: periods must be > 0")
+        if self.log.stage_stamps not in ("live", "always", "never"):
+            raise ScenarioError(f"scenario {self.name}: log.stage_stamps must be live, always "
+                                f"or never, got {self.log.stage_stamps!r}")
         if not 0 < self.log.chunk_s <= 1.0 or not self.log.replay_max_s > 0:
             raise ScenarioError(f"scenario {self.name}: need 0 < log.chunk_s <= 1 s and "
                                 f"log.replay_max_s > 0, got {self.log.chunk_s}, "
