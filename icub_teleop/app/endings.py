@@ -27,7 +27,8 @@ from contextlib import contextmanager
 from typing import Optional
 
 __all__ = ["EXIT_COMPLETED", "EXIT_FAILED", "EXIT_FELL", "EXIT_USAGE", "STOP_SIGNALS",
-           "Stopped", "exit_code_for_signal", "install_stop_handlers", "restore_sigint",
+           "Stopped", "exit_code_for_signal", "install_stop_handlers", "restore_handlers",
+           "restore_sigint",
            "signal_name", "signals_held"]
 
 EXIT_COMPLETED = 0
@@ -73,14 +74,24 @@ def _raise_stopped(signum, frame):
     raise Stopped(signum)
 
 
-def install_stop_handlers() -> None:
+def install_stop_handlers() -> dict:
     """SIGTERM and SIGHUP raise `Stopped` in the main thread (SIGINT keeps
-    raising KeyboardInterrupt). Only from the main thread (signals are
-    delivered there); elsewhere a no-op."""
+    raising KeyboardInterrupt). Returns the previous handlers (for
+    `restore_handlers`). Only from the main thread (signals are delivered
+    there); elsewhere a no-op."""
     if not _in_main_thread():
-        return
+        return {}
+    previous = {}
     for sig in (signal.SIGTERM, signal.SIGHUP):
+        previous[sig] = signal.getsignal(sig)
         signal.signal(sig, _raise_stopped)
+    return previous
+
+
+def restore_handlers(previous: dict) -> None:
+    """The handlers install_stop_handlers replaced."""
+    for sig, handler in previous.items():
+        signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
 
 
 @contextmanager

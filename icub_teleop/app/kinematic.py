@@ -77,7 +77,8 @@ from ..robot.kinematic_robot import kinematic_state
 from ..robot.start_posture import load_start_posture
 from ..robot.station import MakeKinematicPlant
 from ..paths import package_version
-from .endings import Stopped, install_stop_handlers, signal_name, signals_held
+from .endings import (Stopped, install_stop_handlers, restore_handlers, signal_name,
+                      signals_held)
 from .plots import make_plots
 from .replay import replay_html_from_log
 from .run_log import LOG_FILE, RunLogWriter, run_metadata, write_signals
@@ -468,7 +469,7 @@ def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[boo
                      "run_dir": str(out_dir), "kinematic_fast_path": True}
     wall0 = time.perf_counter()
     writer = None
-    install_stop_handlers()
+    previous_handlers = install_stop_handlers()
     atomic_write_bytes(out_dir / "scenario.yaml",  # replaced by the one run, below
                        yaml_dump_typed(scenario).encode())
     try:
@@ -489,6 +490,7 @@ def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[boo
         res = retarget_kinematic(motion, sc, period_s=T, end_s=t_end, setup=setup)
         loop_s = time.perf_counter() - w
         if _needs_single_support(res, sc):
+            restore_handlers(previous_handlers)
             return None
         signals = to_signals(res, setup)
         signals.update(balance_signals(res, sc, setup))
@@ -540,4 +542,5 @@ def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[boo
             except Exception as e:
                 summary["log_error"] = f"{type(e).__name__}: {e}"
         atomic_write_json(out_dir / "summary.json", summary)
+    restore_handlers(previous_handlers)
     return summary

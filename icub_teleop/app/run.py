@@ -45,7 +45,7 @@ from ..paths import package_version
 from .diagrams import BuiltDiagram, MakeDiagram, MakeTeleopDiagram
 from .kinematic import run_kinematic
 from .endings import (EXIT_COMPLETED, EXIT_FAILED, EXIT_FELL, Stopped, exit_code_for_signal,
-                      install_stop_handlers, signal_name, signals_held)
+                      install_stop_handlers, restore_handlers, signal_name, signals_held)
 from .plots import make_plots
 from .replay import replay_html_from_log
 from .run_log import LOG_FILE, RunLogWriter, drain_loggers, read_run_log, run_metadata
@@ -113,7 +113,7 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
     writer = None
     wall0 = time.perf_counter()
     t_sim = 0.0
-    install_stop_handlers()
+    previous_handlers = install_stop_handlers()
     try:
         built = build(scenario, meshcat)
         writer = RunLogWriter(out_dir / LOG_FILE, scenario_yaml=scenario_yaml,
@@ -163,6 +163,7 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
         if held:  # noted, the files being whole
             summary["signals_during_wrap_up"] = [signal_name(s) for s in held]
             atomic_write_json(out_dir / "summary.json", summary)
+        restore_handlers(previous_handlers)
     return summary
 
 
