@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-from importlib import metadata
 from pathlib import Path
 
 _REPO = Path(__file__).resolve().parent.parent
@@ -55,10 +54,3 @@ def shared_data_dir() -> Path:
         return Path(env)
     return _REPO.parent / "shared" / "data"
 
-
-def package_version() -> str:
-    """The installed distribution's version ("unknown" when not installed)."""
-    try:
-        return metadata.version("icub_teleop")
-    except metadata.PackageNotFoundError:
-        return "unknown"

@@ -20,7 +20,8 @@ from pathlib import Path
 import yaml
 
 from ..errors import IcubTeleopError, UsageError
-from ..paths import diagrams_dir, package_version
+from .. import __version__
+from ..paths import diagrams_dir
 from .endings import (EXIT_USAGE, Stopped, exit_code_for_signal, install_stop_handlers,
                       restore_sigint, signal_name)
 
@@ -195,7 +196,7 @@ def make_parser() -> argparse.ArgumentParser:
         prog="icub-teleop",
         description="Whole-body retargeting of Xsens MVN motion onto iCub (Drake).")
     parser.add_argument("--version", action="version",
-                        version=f"icub-teleop {package_version()}")
+                        version=f"icub-teleop {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (_add_run, _add_stream, _add_synth, _add_diagram, _add_plot, _add_replay_html,
                 _add_compare, _add_batch, _add_bench):

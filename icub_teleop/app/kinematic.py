@@ -76,7 +76,7 @@ from ..robot.icub import load_robot_config
 from ..robot.kinematic_robot import kinematic_state
 from ..robot.start_posture import load_start_posture
 from ..robot.station import MakeKinematicPlant
-from ..paths import package_version
+from .. import __version__
 from .endings import (Stopped, install_stop_handlers, restore_handlers, signal_name,
                       signals_held)
 from .plots import make_plots
@@ -495,7 +495,7 @@ def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[boo
         signals = to_signals(res, setup)
         signals.update(balance_signals(res, sc, setup))
         writer = RunLogWriter(out_dir / LOG_FILE, scenario_yaml=yaml_dump_typed(sc),
-                              metadata=run_metadata(sc.name, package_version()))
+                              metadata=run_metadata(sc.name, __version__))
         fields = signal_fields(setup.plant, setup.controller)
         for name in signals:
             if not name.endswith(".t"):

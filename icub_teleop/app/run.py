@@ -41,7 +41,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from ..errors import RunFolderError, ScenarioError, UsageError
 from ..motion.faults import FaultSpec, check_replay_spec
 from ..motion.model import HumanMotion
-from ..paths import package_version
+from .. import __version__
 from .diagrams import BuiltDiagram, MakeDiagram, MakeTeleopDiagram
 from .kinematic import run_kinematic
 from .endings import (EXIT_COMPLETED, EXIT_FAILED, EXIT_FELL, Stopped, exit_code_for_signal,
@@ -117,7 +117,7 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
     try:
         built = build(scenario, meshcat)
         writer = RunLogWriter(out_dir / LOG_FILE, scenario_yaml=scenario_yaml,
-                              metadata=run_metadata(scenario.name, package_version()))
+                              metadata=run_metadata(scenario.name, __version__))
         fields = signal_fields(built.station.plant,
                                built.teleop.controller if built.teleop is not None else None)
         for name, logger in built.loggers.items():
