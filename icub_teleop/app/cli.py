@@ -19,12 +19,11 @@ from pathlib import Path
 
 import yaml
 
-from ..errors import IcubTeleopError, UsageError
 from .. import __version__
+from ..errors import IcubTeleopError, UsageError
 from ..paths import diagrams_dir
 from .endings import (EXIT_USAGE, Stopped, exit_code_for_signal, install_stop_handlers,
-                      restore_sigint, signal_name)
-
+                      restore_handlers, restore_sigint, signal_name)
 
 
 def scenario_descriptions() -> list[tuple[str, str]]:
@@ -216,23 +215,26 @@ def error_line(e: BaseException) -> str:
 
 def main(argv=None) -> int:
     restore_sigint()  # a script's background job starts with SIGINT ignored
-    install_stop_handlers()  # SIGTERM, SIGHUP: a clean stop, as SIGINT
-    args = make_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    previous = install_stop_handlers()  # SIGTERM, SIGHUP: a clean stop, as SIGINT
     try:
-        rc = _resolve(args.func)(args)
-    except KeyboardInterrupt:
-        print("icub-teleop: interrupted", file=sys.stderr)
-        return exit_code_for_signal(signal.SIGINT)
-    except Stopped as e:
-        print(f"icub-teleop: stopped by {signal_name(e.signum)}", file=sys.stderr)
-        return exit_code_for_signal(e.signum)
-    except IcubTeleopError as e:
-        if os.environ.get("ICUB_TELEOP_DEBUG"):
-            raise
-        print(error_line(e), file=sys.stderr)
-        return EXIT_USAGE  # as argparse for a usage error
-    return int(rc or 0)
+        args = make_parser().parse_args(argv)
+        logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+        try:
+            rc = _resolve(args.func)(args)
+        except KeyboardInterrupt:
+            print("icub-teleop: interrupted", file=sys.stderr)
+            return exit_code_for_signal(signal.SIGINT)
+        except Stopped as e:
+            print(f"icub-teleop: stopped by {signal_name(e.signum)}", file=sys.stderr)
+            return exit_code_for_signal(e.signum)
+        except IcubTeleopError as e:
+            if os.environ.get("ICUB_TELEOP_DEBUG"):
+                raise
+            print(error_line(e), file=sys.stderr)
+            return EXIT_USAGE  # as argparse for a usage error
+        return int(rc or 0)
+    finally:
+        restore_handlers(previous)
 
 
 if __name__ == "__main__":

@@ -52,7 +52,7 @@ class TeleopVisualizerConfig:
 
 _BONE_RADIUS = 0.012
 _JOINT_RADIUS = 0.02
-_COLOURS = {
+MARKER_COLOURS = {
     "com_desired": Rgba(0.9, 0.2, 0.2, 1.0),
     "com_corrected": Rgba(0.2, 0.4, 0.95, 1.0),
     "com_measured": Rgba(0.1, 0.75, 0.2, 1.0),
@@ -112,10 +112,10 @@ class TeleopVisualizer(LeafSystem):
         if self._cfg.show_skeleton:
             for name in SEGMENT_INDEX:
                 m.SetObject(f"{ROOT}/human/joint/{name}", Sphere(_JOINT_RADIUS * self._scale / 0.55),
-                            _COLOURS["skeleton"])
+                            MARKER_COLOURS["skeleton"])
         if self._cfg.show_markers:
             for name in ("com_desired", "com_corrected", "com_measured", "zmp"):
-                m.SetObject(f"{ROOT}/markers/{name}", Sphere(0.012), _COLOURS[name])
+                m.SetObject(f"{ROOT}/markers/{name}", Sphere(0.012), MARKER_COLOURS[name])
         self._objects_made = True
 
     def _publish(self, context):
@@ -151,7 +151,7 @@ class TeleopVisualizer(LeafSystem):
                         or np.abs(V - self._last_poly_vertices).max() > 1e-3):
                     loop = np.vstack([V, V[:1]])
                     pts = np.vstack([loop.T, np.full((1, len(loop)), z)])
-                    m.SetLine(f"{ROOT}/markers/support_polygon", pts, 3.0, _COLOURS["polygon"])
+                    m.SetLine(f"{ROOT}/markers/support_polygon", pts, 3.0, MARKER_COLOURS["polygon"])
                     self._last_poly_vertices = V.copy()
 
     def _draw_skeleton(self, frame: HumanFrame, t: float):
@@ -176,7 +176,7 @@ class TeleopVisualizer(LeafSystem):
                 self._bone_len = {}
             if path not in self._bone_len:
                 m.SetObject(path, Cylinder(_BONE_RADIUS * self._scale / 0.55, length),
-                            _COLOURS["bone"])
+                            MARKER_COLOURS["bone"])
                 self._bone_len[path] = length
             z = d / length
             Rb = RotationMatrix.MakeFromOneVector(z, 2)

@@ -4,7 +4,9 @@ memory and writes an HTML a browser opens.
 
 `replay_html(t, q, robot, fps)` animates configurations q (K, nq) at times t
 [s]; `replay_html_from_log(run_dir, ...)` takes them from a run's log (the
-`plant_state` signal's positions) over a window [start, end] [s] at `fps`
+`plant_state` signal's positions, and the CoM and ZMP markers of the
+TeleopVisualizer: desired, corrected, measured CoM and the measured CoM's
+LIPM ZMP) over a window [start, end] [s] at `fps`
 frames per second (default: the scenario's visualization rate; the run's
 last `log.replay_max_s` seconds); `icub-teleop replay-html RUN [--start S]
 [--end S] [--fps F]` writes one for any window of a log.
@@ -15,16 +17,18 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
-from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role, Sphere
+from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
+from ..balance.monitor import SLICES as BAL
 from ..errors import RunFolderError, UsageError
 from ..robot.icub import load_robot_config
 from ..robot.station import AddKinematicStation
-from .meshcat_viz import offline_meshcat, set_default_camera
+from .meshcat_viz import MARKER_COLOURS, ROOT, offline_meshcat, set_default_camera
 from .run_folder import atomic_write_bytes
 from .run_log import load_run
 from .scenario import Scenario, load_scenario
@@ -32,15 +36,37 @@ from .scenario import Scenario, load_scenario
 __all__ = ["cli_replay_html", "replay_html", "replay_html_from_log", "replay_window"]
 
 
-def replay_html(t: np.ndarray, q: np.ndarray, robot: str, fps: float) -> Optional[str]:
+# markers drawn from the log (TeleopVisualizer's names and colours): signal,
+# its rows with the ground-plane point
+_MARKERS = (("com_desired", "com_desired", slice(0, 2)),
+            ("com_corrected", "com_corrected", slice(0, 2)),
+            ("com_measured", "balance", BAL["p_WCoM"]),
+            ("zmp", "balance", BAL["p_WZmp_lipm"]))
+
+
+def _markers(signals: dict, a: float, b: float) -> dict:
+    """name -> (t (K,) [s], p (K, 2) [m]) of the markers the log holds over [a, b]."""
+    out = {}
+    for name, signal, rows in _MARKERS:
+        if signal in signals and signals[f"{signal}.t"].size:
+            t = signals[f"{signal}.t"]
+            sel = (t >= a - 1e-12) & (t <= b + 1e-12)
+            out[name] = (t[sel], signals[signal][rows, sel][:2].T)
+    return out
+
+
+def replay_html(t: np.ndarray, q: np.ndarray, robot: str, fps: float,
+                markers: Optional[dict] = None) -> Optional[str]:
     """A self-contained Meshcat recording (HTML) of the robot `robot`
     following configurations q (K, nq) at times t (K,) [s], published at
-    `fps` frames per second; the recording's time 0 is t[0]. None without
-    Meshcat."""
+    `fps` frames per second; the recording's time 0 is t[0]. markers: name
+    -> (t, p (K, 2) [m]) ground-plane points drawn as TeleopVisualizer's
+    markers. None without Meshcat."""
     meshcat = offline_meshcat()
     if meshcat is None:
         return None
-    t = np.asarray(t, dtype=float) - float(t[0])
+    t0 = float(t[0])
+    t = np.asarray(t, dtype=float) - t0
     q = np.asarray(q, dtype=float)
     if len(t) < 2:
         t, q = np.r_[t, t[-1] + 1e-3], np.vstack([q, q])
@@ -56,6 +82,15 @@ def replay_html(t: np.ndarray, q: np.ndarray, robot: str, fps: float) -> Optiona
     viz.StartRecording(False)
     sim.Initialize()
     sim.AdvanceTo(float(t[-1]))
+    for name, (tm, p) in (markers or {}).items():
+        path = f"{ROOT}/markers/{name}"
+        meshcat.SetObject(path, Sphere(0.012), MARKER_COLOURS[name])
+        frames = np.unique(np.clip(np.rint((tm - t0) * fps).astype(int), 0, None))
+        for k in frames:  # the last sample at or before each frame's time
+            j = int(np.searchsorted(tm - t0, k / fps + 1e-9, side="right")) - 1
+            if j >= 0 and np.all(np.isfinite(p[j])):
+                meshcat.SetTransform(path, RigidTransform([p[j][0], p[j][1], 0.002]),
+                                     time_in_recording=k / fps)
     viz.StopRecording()
     viz.PublishRecording()
     return meshcat.StaticHtml()
@@ -95,7 +130,8 @@ def replay_html_from_log(run_dir, scenario: Optional[Scenario] = None, *,
     run_dir = Path(run_dir)
     scenario = scenario if scenario is not None else _scenario_of(run_dir)
     if signals is None or "plant_state" not in signals:
-        signals = load_run(run_dir, names=["plant_state"])
+        signals = load_run(run_dir, names=["plant_state", "balance", "com_desired",
+                                           "com_corrected"])
     if "plant_state" not in signals or signals["plant_state.t"].size == 0:
         raise RunFolderError(f"{run_dir}: the log has no plant_state samples")
     t_all = signals["plant_state.t"]
@@ -107,7 +143,7 @@ def replay_html_from_log(run_dir, scenario: Optional[Scenario] = None, *,
     sel = (t_all >= a - 1e-12) & (t_all <= b + 1e-12)
     nq = int(round(signals["plant_state"].shape[0] + 1) // 2)  # [q (nq), v (nq - 1)]
     q = signals["plant_state"][:nq, sel].T
-    return replay_html(t_all[sel], q, scenario.robot, fps)
+    return replay_html(t_all[sel], q, scenario.robot, fps, markers=_markers(signals, a, b))
 
 
 def cli_replay_html(args) -> int:
