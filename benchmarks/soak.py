@@ -1,11 +1,12 @@
 """Soak: a long live session, its memory and its files (not a test).
 
     python -m benchmarks.soak [--minutes 30] [--sample-s 10] [--out DIR]
-                              [--scenario live] [--speed 1]
+                              [--scenario live] [--speed 1] [--kinematic]
 
 `icub-teleop stream synthetic:squat --loop` sends the synthetic operator on
 loopback UDP; `icub-teleop run live --input udp://127.0.0.1:PORT` follows it
-for --minutes of wall time, then gets SIGTERM (the clean ending under test)
+(with --kinematic: the kinematic diagram, no physics, which keeps up with
+real time on a slower machine) for --minutes of wall time, then gets SIGTERM (the clean ending under test)
 and the stream SIGINT. Every --sample-s seconds the resident set size (RSS,
 /proc/PID/status VmRSS) of both processes and the log's size are sampled.
 
@@ -70,7 +71,8 @@ def _trend(t_s: np.ndarray, mb: np.ndarray, after_s: float) -> dict:
             "max_mb": float(mb[sel].max()), "slope_mb_per_min": slope}
 
 
-def soak(minutes: float, sample_s: float, out: Path, scenario: str, speed: float) -> dict:
+def soak(minutes: float, sample_s: float, out: Path, scenario: str, speed: float,
+         kinematic: bool = False) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     run_dir = out / "run"
     if run_dir.exists():
@@ -79,7 +81,8 @@ def soak(minutes: float, sample_s: float, out: Path, scenario: str, speed: float
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     err = open(out / "run.stderr", "wb")
     run = subprocess.Popen(_cli() + ["run", scenario, "--input", f"udp://127.0.0.1:{port}",
-                                     "--duration", "1e6", "--out", str(run_dir)],
+                                     "--duration", "1e6", "--out", str(run_dir)]
+                           + (["--kinematic"] if kinematic else []),
                            stdout=subprocess.PIPE, stderr=err, env=env)
     deadline = time.monotonic() + 300
     while not (run_dir / "log.mcap").exists():  # the diagram is built, the receiver bound
@@ -122,7 +125,8 @@ def soak(minutes: float, sample_s: float, out: Path, scenario: str, speed: float
     html = run_dir / "replay.html"
     report = {
         "when_utc": datetime.now(timezone.utc).isoformat(), "machine": machine(),
-        "command": " ".join(sys.argv), "scenario": scenario, "minutes": minutes,
+        "command": " ".join(sys.argv), "scenario": scenario, "kinematic": kinematic,
+        "minutes": minutes,
         "sample_s": sample_s, "stream_speed": speed, "wall_session_s": wall_session,
         "simulated_s": sim_s, "realtime_factor": summary.get("realtime_factor"),
         "run_rss": _trend(a[:, 0], a[:, 1], 60.0),
@@ -145,7 +149,8 @@ def markdown(r: dict) -> str:
         return "n/a" if x is None else fmt.format(x)
     run, st = r["run_rss"], r["stream_rss"]
     return "\n".join([
-        f"| soak: `{r['command']}` | value |", "| --- | --- |",
+        f"| soak: `python -m benchmarks.soak {' '.join(r['command'].split()[1:])}` | value |",
+        "| --- | --- |",
         f"| wall session / simulated | {r['wall_session_s'] / 60:.1f} min / "
         f"{r['simulated_s'] / 60:.1f} min (RTF {f(r['realtime_factor'])}) |",
         f"| run RSS at 1 min -> end | {f(run['at_1min_mb'], '{:.1f}')} -> "
@@ -168,10 +173,11 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="folder (default logs/soak-<UTC>)")
     p.add_argument("--scenario", default="live")
     p.add_argument("--speed", type=float, default=1.0, help="the stream's playback speed")
+    p.add_argument("--kinematic", action="store_true", help="run live --kinematic (no physics)")
     args = p.parse_args(argv)
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     out = Path(args.out) if args.out else Path("logs") / f"soak-{stamp}"
-    report = soak(args.minutes, args.sample_s, out, args.scenario, args.speed)
+    report = soak(args.minutes, args.sample_s, out, args.scenario, args.speed, args.kinematic)
     print(markdown(report))
     print(f"report: {out / 'soak.json'}")
     return 0

@@ -71,7 +71,7 @@ LOG_FILE = "log.mcap"
 _MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 _CDR_LE = b"\x00\x01\x00\x00"  # CDR encapsulation header, little-endian
 _PREFIX = 1 + 8 + 2 + 4 + 8 + 8  # a message record's opcode, length, channel, sequence, times
-_ZSTD_LEVEL = 2  # the squat's log: levels 1, 2, 3 give 353, 342, 355 kB per s
+_ZSTD_LEVEL = 2  # fast; higher levels barely shrink the float64 noise of the physics
 _QUEUE_CHUNKS = 8  # chunks waiting for the writer thread (bounds the memory)
 _NS = 1e9
 
