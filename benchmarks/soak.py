@@ -2,6 +2,7 @@
 
     python -m benchmarks.soak [--minutes 30] [--sample-s 10] [--out DIR]
                               [--scenario live] [--speed 1] [--kinematic]
+    python -m benchmarks.soak --scenario stand --no-stream ...   (no input)
 
 `icub-teleop stream synthetic:squat --loop` sends the synthetic operator on
 loopback UDP; `icub-teleop run live --input udp://127.0.0.1:PORT` follows it
@@ -72,7 +73,7 @@ def _trend(t_s: np.ndarray, mb: np.ndarray, after_s: float) -> dict:
 
 
 def soak(minutes: float, sample_s: float, out: Path, scenario: str, speed: float,
-         kinematic: bool = False) -> dict:
+         kinematic: bool = False, stream_input: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     run_dir = out / "run"
     if run_dir.exists():
@@ -80,7 +81,8 @@ def soak(minutes: float, sample_s: float, out: Path, scenario: str, speed: float
     port = _free_udp_port()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     err = open(out / "run.stderr", "wb")
-    run = subprocess.Popen(_cli() + ["run", scenario, "--input", f"udp://127.0.0.1:{port}",
+    source = ["--input", f"udp://127.0.0.1:{port}"] if stream_input else []
+    run = subprocess.Popen(_cli() + ["run", scenario, *source,
                                      "--duration", "1e6", "--out", str(run_dir)]
                            + (["--kinematic"] if kinematic else []),
                            stdout=subprocess.PIPE, stderr=err, env=env)
@@ -90,7 +92,8 @@ def soak(minutes: float, sample_s: float, out: Path, scenario: str, speed: float
             raise RuntimeError(f"the live run did not start: {(out / 'run.stderr').read_text()}")
         time.sleep(0.2)
     stream = subprocess.Popen(_cli() + ["stream", "synthetic:squat", "--loop", "--port",
-                                        str(port), "--speed", str(speed)],
+                                        str(port), "--speed", str(speed)] if stream_input else
+                              [sys.executable, "-c", "import time; time.sleep(1e9)"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     t0 = time.monotonic()
     rows = []
@@ -174,10 +177,14 @@ def main(argv=None) -> int:
     p.add_argument("--scenario", default="live")
     p.add_argument("--speed", type=float, default=1.0, help="the stream's playback speed")
     p.add_argument("--kinematic", action="store_true", help="run live --kinematic (no physics)")
+    p.add_argument("--no-stream", action="store_true",
+                   help="no input stream (a scenario that reads none, e.g. stand)")
     args = p.parse_args(argv)
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # also as a background job
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     out = Path(args.out) if args.out else Path("logs") / f"soak-{stamp}"
-    report = soak(args.minutes, args.sample_s, out, args.scenario, args.speed, args.kinematic)
+    report = soak(args.minutes, args.sample_s, out, args.scenario, args.speed, args.kinematic,
+                  stream_input=not args.no_stream)
     print(markdown(report))
     print(f"report: {out / 'soak.json'}")
     return 0
