@@ -268,7 +268,9 @@ def test_after_sigkill_plot_rebuilds_the_run_from_its_log(tmp_path):
     out = tmp_path / "run"
     proc = _start(out)
     try:
-        t_seen, _ = _wait_for_progress(proc, 3.0)
+        # the file is at most one chunk behind the loop, which is at most one
+        # chunk past the progress line: 90 % of the time reached from 5 s on
+        t_seen, _ = _wait_for_progress(proc, 8.0)
         proc.kill()
         proc.communicate(timeout=WAIT_S)
     finally:

@@ -72,7 +72,7 @@ _MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 _CDR_LE = b"\x00\x01\x00\x00"  # CDR encapsulation header, little-endian
 _PREFIX = 1 + 8 + 2 + 4 + 8 + 8  # a message record's opcode, length, channel, sequence, times
 _ZSTD_LEVEL = 2  # fast; higher levels barely shrink the float64 noise of the physics
-_QUEUE_CHUNKS = 8  # chunks waiting for the writer thread (bounds the memory)
+_QUEUE_CHUNKS = 8  # records waiting for the writer thread
 _NS = 1e9
 
 
@@ -131,7 +131,8 @@ class _Channel:
 class RunLogWriter:
     """Writes log.mcap (see the module docstring). One run loop calls it; a
     thread of its own compresses the chunks and writes the file, in the
-    order of the calls (at most _QUEUE_CHUNKS chunks wait for it: a slow
+    order of the calls. flush() hands a chunk over once the one before it is
+    in the file: the file is at most one chunk behind the run loop (a slow
     disk slows the run down, it never grows the memory).
 
     add_signal(name, rows, fields): declare a signal (before its first write);
@@ -163,6 +164,8 @@ class RunLogWriter:
         self._fsync_period_s = fsync_period_s
         self._last_fsync = time.monotonic()
         self._error: Optional[BaseException] = None
+        self._chunk_written = threading.Event()  # the last chunk handed over is in the file
+        self._chunk_written.set()
         self._queue: queue.Queue = queue.Queue(maxsize=_QUEUE_CHUNKS)
         self._thread = threading.Thread(target=self._run, name="run-log-writer", daemon=True)
         self.closed = False
@@ -230,6 +233,7 @@ class RunLogWriter:
             chunk_length=len(record), message_index_offsets={}, message_index_length=0,
             compression="zstd", compressed_size=len(data), uncompressed_size=len(raw)))
         self._sync(False)
+        self._chunk_written.set()
 
     def _sync(self, force: bool) -> None:
         """Flush to the operating system (enough for a crash or SIGKILL);
@@ -300,11 +304,16 @@ class RunLogWriter:
             box[1] = hi if box[1] is None else max(box[1], hi)
 
     def flush(self) -> None:
-        """Hand the chunk in progress (if any) to the writer thread."""
+        """Hand the chunk in progress (if any) to the writer thread, once the
+        previous one is in the file."""
         if self._pending:
             parts, self._pending = self._pending, []
             t0, t1 = self._pending_t
             self._pending_t = [None, None]
+            while not self._chunk_written.wait(0.5):
+                if self._error is not None or not self._thread.is_alive():
+                    break
+            self._chunk_written.clear()
             self._submit(self._write_chunk, parts, t0, t1)
 
     def sync(self) -> None:
