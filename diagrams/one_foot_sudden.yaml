@@ -1,4 +1,4 @@
-# Hostile single support (issue 10): the synthetic operator lifts the right foot as in one_foot, but the CoM in the stream never shifts; the robot must delay the lift until its own CoM is over the left foot.
+# Hostile single support: the synthetic operator lifts the right foot as in one_foot, but the CoM in the stream never shifts; the robot must delay the lift until its own CoM is over the left foot.
 name: one_foot_sudden
 description: "Hostile: one_foot with the operator's CoM shift removed (the foot lifts with the CoM between the feet); the lift is delayed, logged in summary.json support_phase."
 mode: teleop
