@@ -39,21 +39,47 @@ def _t(signals, name):
     return signals[f"{name}.t"]
 
 
+def shoelace_area(outline: np.ndarray) -> float:
+    """Area [m^2] of a simple polygon's vertices (K, 2), in order (a closed
+    outline, last vertex = first, gives the same)."""
+    x, y = outline[:, 0], outline[:, 1]
+    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
 def polygon_outline(signals):
-    """The double-support polygon of the run's first contact sample, from the
-    logged polygon vertices (NaN-padded), or None."""
+    """The support polygon of the run: of the logged contact polygons
+    (`support_polygon`, NaN-padded CCW vertices per sample) the one of
+    largest area, i.e. the whole feet's when both soles stood flat at any
+    time (the first samples, before the contact settles, may hold only a
+    sliver of the front corners). Closed outline (K + 1, 2) [m], or None."""
     if "support_polygon" not in signals:
         return None
     V = signals["support_polygon"].T  # (N, 16): x0 y0 x1 y1 ...
+    best, best_area = None, 0.0
+    seen = set()
     for row in V:
+        key = row.tobytes()
+        if key in seen:
+            continue
+        seen.add(key)
         pts = row.reshape(-1, 2)
         pts = pts[np.all(np.isfinite(pts), axis=1)]
         if len(pts) >= 3:
-            return np.vstack([pts, pts[:1]])
-    return None
+            a = shoelace_area(pts)
+            if a > best_area:
+                best, best_area = pts, a
+    return None if best is None else np.vstack([best, best[:1]])
 
 
 def plot_zmp(signals, out: Path, title=""):
+    fig = zmp_figure(signals, title)
+    fig.savefig(out, dpi=120)
+    _mpl().close(fig)
+
+
+def zmp_figure(signals, title=""):
+    """Fig. 5: the ZMP on the ground against the support polygon's area,
+    and the ZMP's and CoP's margins in it over time."""
     plt = _mpl()
     b = signals["balance"].T
     tb = _t(signals, "balance")
@@ -85,8 +111,7 @@ def plot_zmp(signals, out: Path, title=""):
     ax.legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
+    return fig
 
 
 def plot_com(signals, out: Path, title=""):
@@ -112,6 +137,14 @@ def plot_com(signals, out: Path, title=""):
 
 
 def plot_com_zmp(signals, out: Path, title=""):
+    fig = com_zmp_figure(signals, title)
+    fig.savefig(out, dpi=120)
+    _mpl().close(fig)
+
+
+def com_zmp_figure(signals, title=""):
+    """Fig. 8: the CoM and the ZMP paths on the ground against the support
+    polygon's area."""
     plt = _mpl()
     b = signals["balance"].T
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
@@ -127,8 +160,7 @@ def plot_com_zmp(signals, out: Path, title=""):
         ax.set_title(f"{label} trajectory")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
+    return fig
 
 
 def plot_joints(signals, out: Path, joint_names, upper_idx, q_index, title=""):

@@ -10,6 +10,10 @@ scenarios (`motion.variant` in a scenario YAML).
 - "compress=T0:T1:F": the part of the motion between T0 and T1 [s] is
   played F times faster (F > 1), the rest unchanged: a weight shift and
   lift done in a fraction of the time.
+- "speed=K": the whole motion played K times faster (K > 0; K > 1 a faster
+  operator, K < 1 a slower one): t' = t0 + (t - t0) / K, the poses the same
+  (a time-warp: every velocity times K, every acceleration times K^2). The
+  calibration frames keep their poses.
 """
 
 from __future__ import annotations
@@ -21,9 +25,9 @@ import numpy as np
 from ..errors import MotionDataError
 from .model import HumanMotion
 
-__all__ = ["VARIANTS", "apply_variant", "compress_time", "without_com_shift"]
+__all__ = ["VARIANTS", "apply_variant", "compress_time", "speed_up", "without_com_shift"]
 
-VARIANTS = ("no_com_shift", "compress=T0:T1:F")
+VARIANTS = ("no_com_shift", "compress=T0:T1:F", "speed=K")
 
 
 def without_com_shift(motion: HumanMotion) -> HumanMotion:
@@ -48,6 +52,19 @@ def compress_time(motion: HumanMotion, t0: float, t1: float, factor: float) -> H
                                source=f"{motion.source}+compress", metadata=meta)
 
 
+def speed_up(motion: HumanMotion, factor: float) -> HumanMotion:
+    """The whole motion played `factor` times faster [-] (time stamps
+    t0 + (t - t0) / factor and the nominal rate times factor; the poses, the
+    CoM and the contacts the same)."""
+    if not (np.isfinite(factor) and factor > 0.0):
+        raise MotionDataError(f"speed: need a factor > 0, got {factor}")
+    t0 = motion.t[0]
+    meta = dict(motion.metadata, variant=f"speed={factor:g}")
+    return dataclasses.replace(motion, t=t0 + (motion.t - t0) / factor,
+                               rate_hz=motion.rate_hz * factor,
+                               source=f"{motion.source}+speed={factor:g}", metadata=meta)
+
+
 def apply_variant(motion: HumanMotion, spec: str) -> HumanMotion:
     """Apply a comma-separated list of VARIANTS ("" = none)."""
     for part in (p.strip() for p in (spec or "").split(",")):
@@ -62,6 +79,13 @@ def apply_variant(motion: HumanMotion, spec: str) -> HumanMotion:
                 raise MotionDataError(f"motion variant {part!r}: expected "
                                       "compress=T0:T1:F (seconds, seconds, factor)") from None
             motion = compress_time(motion, t0, t1, f)
+        elif part.startswith("speed="):
+            try:
+                k = float(part[len("speed="):])
+            except ValueError:
+                raise MotionDataError(f"motion variant {part!r}: expected speed=K "
+                                      "(a factor > 0)") from None
+            motion = speed_up(motion, k)
         else:
             raise MotionDataError(f"unknown motion variant {part!r}; known: "
                                   f"{', '.join(VARIANTS)}")

@@ -59,6 +59,11 @@ class ComConfig:
       same ends, but the human's start displacement maps onto the robot's
       start CoM (piecewise linear), so the reference does not jump at the
       start when the operator's neutral CoM is not where the ranges put it.
+    clamp: true keeps the reference inside the robot's safe polygon (o
+      clamped to offset_range, o' of eq. 6 to [0, 1], the point projected
+      onto the polygon shrunk by robot_margin_m); false is the paper's
+      unclamped map: eq. (4)-(7) extrapolate linearly past the ranges' ends
+      (the ends themselves unchanged), for ablations.
     """
 
     human_heel_back_m: float = 0.05
@@ -68,6 +73,7 @@ class ComConfig:
     robot_margin_m: float = 0.04  # as the ZMP corrector's fore-aft margin
     offset_range: list[float] = field(default_factory=lambda: [0.0, 1.0])
     orthogonal_reference: str = "start"  # project default: no jump at the start
+    clamp: bool = True
 
 
 def foot_points(p_WS: np.ndarray) -> np.ndarray:
@@ -127,29 +133,34 @@ def com_orthogonal_displacement(p_WCoM: np.ndarray, p_WL: np.ndarray,
 
 
 def map_orthogonal_displacement(delta_H: float, back_H: float, forw_H: float,
-                                back_R: float, forw_R: float) -> tuple[float, float]:
+                                back_R: float, forw_R: float, clamp: bool = True
+                                ) -> tuple[float, float]:
     """Eq. (6)-(7): the human's displacement delta_H in [-back_H, forw_H] [m]
     onto the robot's [-back_R, forw_R]; returns (o', Delta_CoM,R [m]) with o'
-    clamped to [0, 1] (so the robot's stays in its range)."""
+    clamped to [0, 1] (so the robot's stays in its range); clamp=False: the
+    linear map extrapolated past the ends."""
     o2 = (delta_H + back_H) / (forw_H + back_H)
-    o2 = min(max(o2, 0.0), 1.0)
+    if clamp:
+        o2 = min(max(o2, 0.0), 1.0)
     return o2, o2 * (forw_R + back_R) - back_R
 
 
 def map_orthogonal_displacement_from_start(
         delta_H: float, delta_H0: float, back_H: float, forw_H: float,
-        delta_R0: float, back_R: float, forw_R: float) -> tuple[float, float]:
+        delta_R0: float, back_R: float, forw_R: float, clamp: bool = True
+        ) -> tuple[float, float]:
     """Eq. (6)-(7) anchored at the start: [-back_H, delta_H0, forw_H] onto
-    [-back_R, delta_R0, forw_R], piecewise linear, clamped [m]. The starts
-    are first pulled 1 % of the range inside it. Returns (o', Delta_CoM,R)
-    with o' the robot's normalised position in its range."""
+    [-back_R, delta_R0, forw_R], piecewise linear, clamped [m] (clamp=False:
+    each piece extrapolated past its end). The starts are first pulled 1 % of
+    the range inside it. Returns (o', Delta_CoM,R) with o' the robot's
+    normalised position in its range."""
     eh, er = 0.01 * (forw_H + back_H), 0.01 * (forw_R + back_R)
     h0 = min(max(delta_H0, -back_H + eh), forw_H - eh)
     r0 = min(max(delta_R0, -back_R + er), forw_R - er)
     if delta_H >= h0:
-        d = r0 + (min(delta_H, forw_H) - h0) / (forw_H - h0) * (forw_R - r0)
+        d = r0 + ((min(delta_H, forw_H) if clamp else delta_H) - h0) / (forw_H - h0) * (forw_R - r0)
     else:
-        d = r0 - (h0 - max(delta_H, -back_H)) / (h0 + back_H) * (r0 + back_R)
+        d = r0 - (h0 - (max(delta_H, -back_H) if clamp else delta_H)) / (h0 + back_H) * (r0 + back_R)
     return (d + back_R) / (forw_R + back_R), d
 
 
@@ -188,7 +199,7 @@ class ComMap:
 
     robot: targets.RobotTargets (its sole centres, support polygon and start
     CoM); cfg: ComConfig. safe_polygon: the support polygon shrunk by
-    cfg.robot_margin_m, inside which every output lies.
+    cfg.robot_margin_m, inside which every output lies (with cfg.clamp).
     """
 
     def __init__(self, robot, cfg: ComConfig) -> None:
@@ -221,6 +232,9 @@ class ComMap:
         o, delta_H = _com_on_feet_line(p_WCoM, p_WFeet[0], p_WFeet[1])  # eq. (4), (6)
         o_c = min(max(o, c.offset_range[0]), c.offset_range[1])
         p_line = point_on_feet_line(o_c, self.p_WL_R, self.p_WR_R)
+        # unclamped (the paper's map): the ranges of eq. (7) are still those
+        # through the clamped point; the point itself moves on past them
+        p_line_raw = None if c.clamp else point_on_feet_line(o, self.p_WL_R, self.p_WR_R)
         if polygon.signed_distance(self.safe_polygon, p_line) < 0:
             # onto the polygon, then 1 um inside: on the boundary itself an
             # edge a few urad off parallel to n would bound the extent at t = 0
@@ -232,10 +246,15 @@ class ComMap:
         if c.orthogonal_reference == "start":
             d_R0 = min(max(float((self.p_WCoM_start[:2] - p_line) @ self.n_R), t_lo), t_hi)
             o2, delta_R = map_orthogonal_displacement_from_start(
-                delta_H, start.com_delta_m, back_H, forw_H, d_R0, -t_lo, t_hi)
+                delta_H, start.com_delta_m, back_H, forw_H, d_R0, -t_lo, t_hi, c.clamp)
         else:
-            o2, delta_R = map_orthogonal_displacement(delta_H, back_H, forw_H, -t_lo, t_hi)
-        p_com = p_line + delta_R * self.n_R
-        if polygon.signed_distance(self.safe_polygon, p_com) < 0:  # rounding only
-            p_com = polygon.project(self.safe_polygon, p_com)
+            o2, delta_R = map_orthogonal_displacement(delta_H, back_H, forw_H, -t_lo, t_hi,
+                                                      c.clamp)
+        if c.clamp:
+            p_com = p_line + delta_R * self.n_R
+            if polygon.signed_distance(self.safe_polygon, p_com) < 0:  # rounding only
+                p_com = polygon.project(self.safe_polygon, p_com)
+        else:
+            o_c = o
+            p_com = p_line_raw + delta_R * self.n_R
         return np.asarray(p_com, dtype=float), float(o_c), float(o2)
