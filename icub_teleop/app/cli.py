@@ -123,8 +123,28 @@ def _add_plot(sub):
 
 def _add_compare(sub):
     p = sub.add_parser("compare", help="run scenarios with and without the ZMP correction, "
-                                       "side by side (table and Fig. 5/6-style plots)")
-    p.add_argument("scenarios", nargs="*", help="default: squat hip_roll grasp fall_back")
+                                       "or recordings (--input) in the ablation's modes, "
+                                       "side by side (tables and Fig. 5/6-style plots)")
+    p.add_argument("scenarios", nargs="*", help="default: squat hip_roll grasp fall_back; "
+                                                "with --input: the one scenario the "
+                                                "recordings run on (default replay)")
+    p.add_argument("--input", nargs="+", default=None, metavar="REC",
+                   help="recordings (.mvnx, .bvh, YARP-dump folders), each run in every mode")
+    p.add_argument("--modes", default=None,
+                   help="with --input: comma-separated modes (default correction,"
+                        "no_correction,raw,paper_stack; also raw_paper_stack, "
+                        "raw_paper_feet_line, raw_kinematic)")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="with --input: play the recordings this many times faster")
+    p.add_argument("--start", type=float, default=None, help="with --input: window start [s]")
+    p.add_argument("--end", type=float, default=None, help="with --input: window end [s]")
+    p.add_argument("--kinematic", action="store_true", help="with --input: no physics")
+    p.add_argument("--jobs", type=int, default=1, help="with --input: runs in parallel")
+    p.add_argument("--resume", action="store_true",
+                   help="with --input: reuse a run folder holding the same scenario's summary")
+    p.add_argument("--update-doc", default=None, metavar="MD",
+                   help="with --input: also write results.md between the compare markers "
+                        "of this markdown file (e.g. docs/results.md)")
     p.add_argument("--out", default=None, help="folder (default logs/compare-<UTC>)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func="icub_teleop.app.compare:cli_compare")
