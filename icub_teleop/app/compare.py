@@ -51,7 +51,7 @@ from ..errors import UsageError
 from .plots import polygon_outline
 from .run import run_scenario
 from .run_folder import atomic_write_bytes, atomic_write_json, default_run_dir
-from .scenario import Scenario, load_scenario
+from .scenario import Scenario, load_scenario, load_scenario_motion
 
 DEFAULT_SCENARIOS = ("squat", "hip_roll", "grasp", "fall_back")
 ROWS = (
@@ -282,6 +282,9 @@ class CompareJob:
     resume: bool = False
 
 
+JOB_FILE = "compare_job.yaml"  # in a run folder: the scenario compare resolved for it
+
+
 def take_name(source: str) -> str:
     """A recording's name: its folder's or its file's stem."""
     p = Path(source.rstrip("/"))
@@ -321,12 +324,18 @@ def run_job(job: CompareJob) -> dict:
     a summary of the same resolved scenario) and return its row."""
     sc = job_scenario(job)
     run_dir = Path(job.run_dir)
+    resolved = yaml_dump_typed(sc)
     summary = None
-    if job.resume and (run_dir / "summary.json").is_file() and (run_dir / "scenario.yaml").is_file():
-        if (run_dir / "scenario.yaml").read_text() == yaml_dump_typed(sc):
+    if job.resume and (run_dir / "summary.json").is_file():
+        # the job's scenario as compare resolved it (the kinematic fast path
+        # writes scenario.yaml with its own periods)
+        same = [f for f in (JOB_FILE, "scenario.yaml")
+                if (run_dir / f).is_file() and (run_dir / f).read_text() == resolved]
+        if same:
             summary = json.loads((run_dir / "summary.json").read_text())
     if summary is None:
         summary = run_scenario(sc, run_dir, progress=False)
+        atomic_write_bytes(run_dir / JOB_FILE, resolved.encode())
     row = {"take": job.take, "mode": job.mode, "speed": job.speed, "source": job.source,
            "window_s": [job.start_s, job.end_s], "run_dir": str(run_dir)}
     row.update({k: _get(summary, k) for k in ROW_KEYS})
@@ -354,8 +363,10 @@ def compare_recordings(sources: list[str], out_dir: Path, modes=DEFAULT_MODES, *
     todo = [CompareJob(n, str(s), m, str(out_dir / n / m), base_scenario, speed, start_s,
                        end_s, kinematic, resume)
             for n, s in zip(names, sources) for m in modes]
-    for job in todo:  # a bad input or mode fails here, before any run
+    for job in todo:  # a bad mode or scenario fails here, before any run
         job_scenario(job)
+    for job in todo[::len(modes)]:  # and a bad recording (each loaded once)
+        load_scenario_motion(job_scenario(job))
     wall0 = time.perf_counter()
     rows: list[Optional[dict]] = [None] * len(todo)
 
