@@ -116,3 +116,9 @@ def test_update_doc_replaces_only_the_generated_block(tmp_path):
     text = doc.read_text()
     assert text == f"# Results\n\nintro\n\n{DOC_BEGIN}\ntable two\n{DOC_END}\n\n## Analysis\nkept\n"
     assert "old" not in text
+    # a named block beside it
+    update_doc(doc, "fast runs", block="speed")
+    update_doc(doc, "fast runs again", block="speed")
+    text = doc.read_text()
+    assert text.count("<!-- compare:speed:begin -->") == 1
+    assert "fast runs again\n<!-- compare:speed:end -->" in text and "table two" in text

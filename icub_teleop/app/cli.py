@@ -145,6 +145,9 @@ def _add_compare(sub):
     p.add_argument("--update-doc", default=None, metavar="MD",
                    help="with --input: also write results.md between the compare markers "
                         "of this markdown file (e.g. docs/results.md)")
+    p.add_argument("--doc-block", default=None, metavar="NAME",
+                   help="with --update-doc: the named block <!-- compare:NAME:begin --> "
+                        "... <!-- compare:NAME:end --> (default: compare:begin/end)")
     p.add_argument("--out", default=None, help="folder (default logs/compare-<UTC>)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func="icub_teleop.app.compare:cli_compare")

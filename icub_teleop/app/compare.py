@@ -16,8 +16,9 @@ runs each recording (an .mvnx, .bvh or YARP-dump folder) in each mode
 (`MODES`, typed scenario overrides: `CompareMode`) on the `replay` scenario
 (or the one scenario named), and writes DIR/<take>/<mode>/ (run folders),
 DIR/results.json (a list of rows: take, mode, speed and the summary's
-figures: `ROW_KEYS`), DIR/results.md (the tables, the command, the machine)
-and per take DIR/<take>/fig5_zmp_modes.png and fig6_com_modes.png. The four
+figures: `ROW_KEYS`), DIR/results.md (the tables, the command, the machine),
+DIR/results_summary.md (a compact table for a README) and per take
+DIR/<take>/fig5_zmp_modes.png, fig6_com_modes.png and corrector_zmp.png. The four
 modes of the paper's ablation:
 - correction: the shipped system;
 - no_correction: the ZMP corrector passes the retargeted CoM through;
@@ -392,6 +393,7 @@ def compare_recordings(sources: list[str], out_dir: Path, modes=DEFAULT_MODES, *
     atomic_write_json(out_dir / "results.json", final)
     md = results_markdown(final, command=command, wall_s=time.perf_counter() - wall0)
     atomic_write_bytes(out_dir / "results.md", md.encode())
+    atomic_write_bytes(out_dir / "results_summary.md", summary_markdown(final).encode())
     for n in names:
         try:
             mode_figures([r for r in final if r["take"] == n], out_dir / n)
@@ -525,6 +527,28 @@ def results_markdown(rows: list[dict], command: str = "", wall_s: Optional[float
     return "\n".join(lines) + "\n"
 
 
+def summary_markdown(rows: list[dict]) -> str:
+    """A compact table for a README: per take, per mode, fell / ZMP inside
+    / min CoP margin [mm]."""
+    modes = list(dict.fromkeys(r["mode"] for r in rows))
+    takes = list(dict.fromkeys(r["take"] for r in rows))
+    by = {(r["take"], r["mode"]): r for r in rows}
+    lines = ["| take | " + " | ".join(modes) + " |", "|---|" + "---|" * len(modes),
+             ]
+    for t in takes:
+        cells = []
+        for m in modes:
+            r = by.get((t, m))
+            cells.append("–" if r is None else
+                         f"{'**fell**' if r['fell'] else 'up'} / "
+                         f"{_num(r['zmp_inside_fraction'], '{:.3f}')} / "
+                         f"{_mm(r['cop_min_margin_m'])}")
+        lines.append(f"| {t} | " + " | ".join(cells) + " |")
+    lines += ["", "Each cell: up or fell / fraction of the run with the ZMP inside the "
+              "support polygon / least CoP margin [mm]."]
+    return "\n".join(lines) + "\n"
+
+
 def mode_figures(rows: list[dict], take_dir: Path) -> None:
     """Fig. 5 (the measured ZMP of each mode against the support polygon)
     and Fig. 6 (the CoM desired and stabilised of each mode) of one take."""
@@ -577,24 +601,74 @@ def mode_figures(rows: list[dict], take_dir: Path) -> None:
     fig6.savefig(take_dir / "fig6_com_modes.png", dpi=110)
     plt.close(fig5)
     plt.close(fig6)
+    first = next((r for r in rows if (Path(r["run_dir"]) / "signals.npz").is_file()), None)
+    if first is not None:
+        corrector_zmp_figure(dict(np.load(Path(first["run_dir"]) / "signals.npz")),
+                             take_dir / "corrector_zmp.png", f"{take} ({first['mode']})")
+
+
+def corrector_zmp_figure(signals: dict, out: Path, title: str = "", window_s: float = 0.4
+                         ) -> None:
+    """The corrector's ZMP and the desired CoM it corrects, sample by
+    sample, over `window_s` around the largest ZMP jump, per axis: whether
+    the ZMP's jumps follow the CoM's motion or the source's sample times."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    z, tz = signals["zmp_corrector"], signals["zmp_corrector.t"]
+    cd = signals.get("com_planned", signals["com_desired"])
+    tc = signals.get("com_planned.t", signals["com_desired.t"])
+    if z.shape[1] < 3:
+        return
+    jump = np.linalg.norm(np.diff(z, axis=1), axis=0)
+    jump[~np.isfinite(jump)] = 0.0
+    t_mid = tz[int(np.argmax(jump)) + 1]
+    fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
+    for k, ax in enumerate(axes):
+        sel = np.abs(tz - t_mid) <= window_s / 2
+        ax.plot(tz[sel], z[k, sel], ".-", color="tab:blue", lw=0.6, ms=3,
+                label="ZMP of the corrector")
+        ax.plot(tz[sel], signals["com_corrected"][k, sel], ".-", color="tab:green", lw=0.8,
+                ms=2, label="CoM stabilised")
+        sel_c = np.abs(tc - t_mid) <= window_s / 2
+        ax.plot(tc[sel_c], cd[k, sel_c], ".-", color="tab:red", lw=0.8, ms=2,
+                label="CoM desired (held between source samples)")
+        ax.set_ylabel(f"{'xy'[k]} [m]")
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"{title}: the corrector's ZMP per 4 ms tick around its largest jump")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
 
 
 DOC_BEGIN = "<!-- compare:begin -->"
 DOC_END = "<!-- compare:end -->"
 
 
-def update_doc(doc: Path, generated: str) -> None:
-    """Replace the text between DOC_BEGIN and DOC_END in `doc` by
-    `generated` (the markers appended to a new or unmarked file)."""
+def doc_markers(block: str = "") -> tuple[str, str]:
+    """The markers of a generated block of a document: DOC_BEGIN / DOC_END,
+    or for a named block <!-- compare:NAME:begin --> / ...:end -->."""
+    if not block:
+        return DOC_BEGIN, DOC_END
+    return f"<!-- compare:{block}:begin -->", f"<!-- compare:{block}:end -->"
+
+
+def update_doc(doc: Path, generated: str, block: str = "") -> None:
+    """Replace the text between the block's markers (doc_markers) in `doc`
+    by `generated` (the markers appended to a new or unmarked file)."""
     doc = Path(doc)
+    begin, end = doc_markers(block)
     text = doc.read_text() if doc.is_file() else ""
-    block = f"{DOC_BEGIN}\n{generated.rstrip()}\n{DOC_END}"
-    if DOC_BEGIN in text and DOC_END in text:
-        head, rest = text.split(DOC_BEGIN, 1)
-        tail = rest.split(DOC_END, 1)[1]
-        text = head + block + tail
+    block_text = f"{begin}\n{generated.rstrip()}\n{end}"
+    if begin in text and end in text:
+        head, rest = text.split(begin, 1)
+        tail = rest.split(end, 1)[1]
+        text = head + block_text + tail
     else:
-        text = (text.rstrip() + "\n\n" if text.strip() else "") + block + "\n"
+        text = (text.rstrip() + "\n\n" if text.strip() else "") + block_text + "\n"
     doc.parent.mkdir(parents=True, exist_ok=True)
     doc.write_text(text)
 
@@ -606,7 +680,8 @@ def command_line(args) -> str:
     for flag, value, default in (("--modes", args.modes, None), ("--speed", args.speed, 1.0),
                                  ("--start", args.start, None), ("--end", args.end, None),
                                  ("--jobs", args.jobs, 1), ("--out", args.out, None),
-                                 ("--update-doc", args.update_doc, None)):
+                                 ("--update-doc", args.update_doc, None),
+                                 ("--doc-block", args.doc_block, None)):
         if value != default:
             parts += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
     if args.kinematic:
@@ -632,7 +707,7 @@ def cli_compare(args) -> int:
                            command=command, progress=not args.quiet)
         md = (out / "results.md").read_text()
         if args.update_doc:
-            update_doc(Path(args.update_doc), md)
+            update_doc(Path(args.update_doc), md, args.doc_block or "")
         print(md)
         print(f"results: {out / 'results.json'}, {out / 'results.md'}")
         return 0
