@@ -197,6 +197,8 @@ class CompareMode:
     orthogonal_reference: scenario.retargeting.com.orthogonal_reference
       ("": the scenario's; "feet_line" is the paper's eq. 6-7).
     kinematic: scenario.kinematic (None: the scenario's).
+    task_weights: the controller tasks' weights by task name ({}: the
+      scenario's).
     """
 
     description: str = ""
@@ -206,6 +208,7 @@ class CompareMode:
     single_support_stacks: dict[str, str] = field(default_factory=dict)
     orthogonal_reference: str = ""
     kinematic: Optional[bool] = None
+    task_weights: dict[str, float] = field(default_factory=dict)
 
     def apply(self, scenario: Scenario) -> Scenario:
         """A copy of `scenario` with this mode's overrides, validated."""
@@ -220,6 +223,8 @@ class CompareMode:
             sc.retargeting.com.orthogonal_reference = self.orthogonal_reference
         if self.kinematic is not None:
             sc.kinematic = self.kinematic
+        for task, w in self.task_weights.items():
+            sc.controller.tasks[task].weight = float(w)
         sc.validate()
         return sc
 
@@ -240,6 +245,9 @@ MODES: dict[str, CompareMode] = {
                                        "map (eq. 6-7, not anchored at the start)",
                                        zmp_correction=False, com_clamp=False,
                                        orthogonal_reference="feet_line", **_PAPER),
+    "raw_paper_com_weight_1": CompareMode("raw_paper_stack with the CoM task weighted as "
+                                          "the base's (1, not 10)", zmp_correction=False,
+                                          com_clamp=False, task_weights={"com": 1.0}, **_PAPER),
     "raw_kinematic": CompareMode("raw without physics: the controller's own model, "
                                  "ideal position control", zmp_correction=False,
                                  com_clamp=False, kinematic=True),
