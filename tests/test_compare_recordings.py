@@ -85,6 +85,11 @@ def test_compare_recordings_writes_rows_tables_and_figures(shared_data, tmp_path
                                kinematic=True, resume=True, progress=False)
     assert (tmp_path / "N-squat" / "raw" / "summary.json").stat().st_mtime_ns == stamp
     assert again[0]["zmp_min_margin_m"] == rows[1]["zmp_min_margin_m"]
+    # existing only: the finished folders reported, nothing run
+    seen = compare_recordings([src], tmp_path, ("raw", "paper_stack"), start_s=0.0,
+                              end_s=0.6, kinematic=True, existing_only=True, progress=False)
+    assert [r["mode"] for r in seen] == ["raw"]
+    assert not (tmp_path / "N-squat" / "paper_stack").exists()
 
 
 def test_bad_modes_and_inputs_fail_before_any_run(shared_data, tmp_path, capsys):
@@ -104,7 +109,8 @@ def test_bad_modes_and_inputs_fail_before_any_run(shared_data, tmp_path, capsys)
 def test_command_line_names_the_options_given():
     args = make_parser().parse_args(["compare", "--input", "a", "b c", "--speed", "2",
                                      "--jobs", "3", "--out", "o", "--resume"])
-    assert command_line(args) == "icub-teleop compare --input a 'b c' --speed 2 --jobs 3 --out o"
+    assert command_line(args) == ("icub-teleop compare --input a 'b c' --speed 2 --jobs 3 "
+                                  "--out o --resume")
 
 
 def test_update_doc_replaces_only_the_generated_block(tmp_path):

@@ -142,6 +142,9 @@ def _add_compare(sub):
     p.add_argument("--jobs", type=int, default=1, help="with --input: runs in parallel")
     p.add_argument("--resume", action="store_true",
                    help="with --input: reuse a run folder holding the same scenario's summary")
+    p.add_argument("--existing-only", action="store_true",
+                   help="with --input: run nothing; the tables of the run folders already "
+                        "in --out (a comparison stopped part-way)")
     p.add_argument("--update-doc", default=None, metavar="MD",
                    help="with --input: also write results.md between the compare markers "
                         "of this markdown file (e.g. docs/results.md)")

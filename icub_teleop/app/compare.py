@@ -289,6 +289,7 @@ class CompareJob:
     end_s: float = 0.0
     kinematic: bool = False
     resume: bool = False
+    existing_only: bool = False  # report a finished run folder, never run
 
 
 JOB_FILE = "compare_job.yaml"  # in a run folder: the scenario compare resolved for it
@@ -328,9 +329,10 @@ def _get(summary: dict, key: str):
     return v
 
 
-def run_job(job: CompareJob) -> dict:
+def run_job(job: CompareJob) -> Optional[dict]:
     """Run one job (or, with job.resume, reuse its run folder when it holds
-    a summary of the same resolved scenario) and return its row."""
+    a summary of the same resolved scenario) and return its row (None: with
+    job.existing_only, no such folder)."""
     sc = job_scenario(job)
     run_dir = Path(job.run_dir)
     resolved = yaml_dump_typed(sc)
@@ -342,6 +344,8 @@ def run_job(job: CompareJob) -> dict:
                 if (run_dir / f).is_file() and (run_dir / f).read_text() == resolved]
         if same:
             summary = json.loads((run_dir / "summary.json").read_text())
+    if summary is None and job.existing_only:
+        return None
     if summary is None:
         summary = run_scenario(sc, run_dir, progress=False)
         atomic_write_bytes(run_dir / JOB_FILE, resolved.encode())
@@ -354,11 +358,12 @@ def run_job(job: CompareJob) -> dict:
 def compare_recordings(sources: list[str], out_dir: Path, modes=DEFAULT_MODES, *,
                        base_scenario: str = "replay", speed: float = 1.0,
                        start_s: float = 0.0, end_s: float = 0.0, kinematic: bool = False,
-                       jobs: int = 1, resume: bool = False, command: str = "",
-                       progress: bool = True) -> list[dict]:
+                       jobs: int = 1, resume: bool = False, existing_only: bool = False,
+                       command: str = "", progress: bool = True) -> list[dict]:
     """Run every recording in every mode; write results.json, results.md and
     the per-take figures into out_dir. Returns the rows (take-major, in the
-    order given)."""
+    order given). existing_only: run nothing, report the run folders that
+    hold a finished job (the tables of a comparison stopped part-way)."""
     unknown = [m for m in modes if m not in MODES]
     if unknown:
         raise UsageError(f"unknown compare mode(s) {unknown}; known: {', '.join(MODES)}")
@@ -370,7 +375,7 @@ def compare_recordings(sources: list[str], out_dir: Path, modes=DEFAULT_MODES, *
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     todo = [CompareJob(n, str(s), m, str(out_dir / n / m), base_scenario, speed, start_s,
-                       end_s, kinematic, resume)
+                       end_s, kinematic, resume or existing_only, existing_only)
             for n, s in zip(names, sources) for m in modes]
     for job in todo:  # a bad mode or scenario fails here, before any run
         job_scenario(job)
@@ -379,7 +384,11 @@ def compare_recordings(sources: list[str], out_dir: Path, modes=DEFAULT_MODES, *
     wall0 = time.perf_counter()
     rows: list[Optional[dict]] = [None] * len(todo)
 
-    def done(k: int, row: dict) -> None:
+    def done(k: int, row: Optional[dict]) -> None:
+        if row is None:
+            if progress:
+                print(f"  {todo[k].take} {todo[k].mode}: not run", file=sys.stderr)
+            return
         rows[k] = row
         if progress:
             print(f"  [{sum(r is not None for r in rows)}/{len(todo)}] {row['take']} "
@@ -402,7 +411,7 @@ def compare_recordings(sources: list[str], out_dir: Path, modes=DEFAULT_MODES, *
     md = results_markdown(final, command=command, wall_s=time.perf_counter() - wall0)
     atomic_write_bytes(out_dir / "results.md", md.encode())
     atomic_write_bytes(out_dir / "results_summary.md", summary_markdown(final).encode())
-    for n in names:
+    for n in dict.fromkeys(r["take"] for r in final):
         try:
             mode_figures([r for r in final if r["take"] == n], out_dir / n)
         except Exception as e:  # a figure never costs the results
@@ -692,8 +701,10 @@ def command_line(args) -> str:
                                  ("--doc-block", args.doc_block, None)):
         if value != default:
             parts += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
-    if args.kinematic:
-        parts.append("--kinematic")
+    for flag, on in (("--kinematic", args.kinematic), ("--resume", args.resume),
+                     ("--existing-only", args.existing_only)):
+        if on:
+            parts.append(flag)
     return " ".join(shlex.quote(p) for p in parts)
 
 
@@ -712,7 +723,8 @@ def cli_compare(args) -> int:
                            base_scenario=args.scenarios[0] if args.scenarios else "replay",
                            speed=args.speed, start_s=args.start or 0.0, end_s=args.end or 0.0,
                            kinematic=args.kinematic, jobs=args.jobs, resume=args.resume,
-                           command=command, progress=not args.quiet)
+                           existing_only=args.existing_only, command=command,
+                           progress=not args.quiet)
         md = (out / "results.md").read_text()
         if args.update_doc:
             update_doc(Path(args.update_doc), md, args.doc_block or "")

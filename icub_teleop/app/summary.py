@@ -97,8 +97,9 @@ def _corr(a: np.ndarray, b: np.ndarray) -> Optional[float]:
     row: every row centred on its own mean); None when either is constant."""
     a = a - a.mean(axis=-1, keepdims=True)
     b = b - b.mean(axis=-1, keepdims=True)
-    den = float(np.sqrt(np.sum(a * a) * np.sum(b * b)))
-    return float(np.sum(a * b) / den) if den > 1e-12 else None
+    if min(float(np.sqrt(np.mean(a * a))), float(np.sqrt(np.mean(b * b)))) < 1e-6:
+        return None  # a series that does not move (to 1e-6 of its unit)
+    return float(np.sum(a * b) / np.sqrt(np.sum(a * a) * np.sum(b * b)))
 
 
 def leg_joint_summary(signals: dict, icub: IcubModel, active: np.ndarray) -> dict:
