@@ -597,11 +597,14 @@ def mode_figures(rows: list[dict], take_dir: Path) -> None:
         z = b[keep][:, BAL["p_WZmp_lipm"]]
         ax.plot(z[:, 0], z[:, 1], lw=0.9, color=c,
                 label=r["mode"] + (" (fell)" if r.get("fell") else ""))
+        t_end = r["fell_at_s"] + 0.1 if r.get("fell_at_s") is not None else np.inf
+        kc, kd = sig["com_corrected.t"] <= t_end, sig["com_desired.t"] <= t_end
+        fell = " (fell)" if r.get("fell") else ""
         for k, ax6 in enumerate(axes6):
-            ax6.plot(sig["com_corrected.t"], sig["com_corrected"][k], color=c, lw=1.0,
-                     label=f"{r['mode']}: stabilised")
-            ax6.plot(sig["com_desired.t"], sig["com_desired"][k], color=c, lw=0.8, ls="--",
-                     label=f"{r['mode']}: desired")
+            ax6.plot(sig["com_corrected.t"][kc], sig["com_corrected"][k, kc], color=c, lw=1.0,
+                     label=f"{r['mode']}: stabilised{fell}")
+            ax6.plot(sig["com_desired.t"][kd], sig["com_desired"][k, kd], color=c, lw=0.8,
+                     ls="--", label=f"{r['mode']}: desired")
             ax6.set_ylabel(f"CoM {'xy'[k]} [m]")
     take = rows[0]["take"]
     ax.set_aspect("equal", adjustable="datalim")
