@@ -71,6 +71,6 @@ def test_faster_operator_stays_up_within_the_limits(physics_x3):
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="at 3x the way down the measured ZMP leaves the "
                    "polygon for ~1 % of the run (the LIPM corrector plans on its own "
-                   "reference, not on the lagging measured CoM: issue 21 item 4)")
+                   "reference, not on the lagging measured CoM)")
 def test_faster_operator_keeps_the_zmp_inside(physics_x3):
     assert physics_x3["zmp_inside_fraction"] == 1.0
