@@ -19,7 +19,7 @@ from icub_teleop.app.summary import (
     tracking_lag_s,
 )
 from icub_teleop.balance.monitor import SLICES, STATE_SIZE
-from icub_teleop.balance.support_phase import LOG, LOG_NAMES, Phase
+from icub_teleop.balance.support_planner import LOG, LOG_NAMES, Phase
 from icub_teleop.geometry import polygon
 from icub_teleop.robot.icub import JOINT_NAMES, AddIcub, IcubModel, load_robot_config
 from pydrake.multibody.plant import MultibodyPlant

@@ -50,9 +50,9 @@ from ..balance.monitor import SLICES as BAL
 from ..control.controller import PAPER_STACK
 from ..errors import UsageError
 from .plots import polygon_outline
-from .run import run_scenario
+from .run import check_input, run_scenario
 from .run_folder import atomic_write_bytes, atomic_write_json, default_run_dir
-from .scenario import Scenario, load_scenario, load_scenario_motion
+from .scenario import Scenario, load_scenario
 
 DEFAULT_SCENARIOS = ("squat", "hip_roll", "grasp", "fall_back")
 ROWS = (
@@ -380,7 +380,7 @@ def compare_recordings(sources: list[str], out_dir: Path, modes=DEFAULT_MODES, *
     for job in todo:  # a bad mode or scenario fails here, before any run
         job_scenario(job)
     for job in todo[::len(modes)]:  # and a bad recording (each loaded once)
-        load_scenario_motion(job_scenario(job))
+        check_input(job_scenario(job))
     wall0 = time.perf_counter()
     rows: list[Optional[dict]] = [None] * len(todo)
 
