@@ -408,7 +408,8 @@ def compare_recordings(sources: list[str], out_dir: Path, modes=DEFAULT_MODES, *
             done(k, run_job(job))
     final = [r for r in rows if r is not None]
     atomic_write_json(out_dir / "results.json", final)
-    md = results_markdown(final, command=command, wall_s=time.perf_counter() - wall0)
+    md = results_markdown(final, command=command,
+                          wall_s=None if existing_only else time.perf_counter() - wall0)
     atomic_write_bytes(out_dir / "results.md", md.encode())
     atomic_write_bytes(out_dir / "results_summary.md", summary_markdown(final).encode())
     for n in dict.fromkeys(r["take"] for r in final):
