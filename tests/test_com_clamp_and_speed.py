@@ -10,11 +10,11 @@ from pydrake.multibody.plant import MultibodyPlant
 from icub_teleop.errors import MotionDataError
 from icub_teleop.geometry import polygon
 from icub_teleop.motion.load import load_motion
+from icub_teleop.motion.model import HumanFrame
 from icub_teleop.motion.synthetic import Skeleton
 from icub_teleop.motion.variants import apply_variant, speed_up
-from icub_teleop.retargeting.retargeter import (
+from icub_teleop.retargeting import (
     ComConfig,
-    HumanFrame,
     HumanStart,
     Retargeter,
     RetargetingConfig,
