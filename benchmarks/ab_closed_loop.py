@@ -1,63 +1,95 @@
 """In-process A/B of a closed-loop scenario: a git revision of the package
-against the working tree, in alternating chunks of simulated time.
+against the working tree (or against itself, A/A), in alternating chunks
+of simulated time.
 
-    .venv/bin/python -m benchmarks.ab_closed_loop [--rev HEAD] [--scenario squat]
+    .venv/bin/python -m benchmarks.ab_closed_loop [--rev HEAD] [--aa] [--scenario squat]
                                                   [--duration 7] [--chunk 0.25]
 
-The revision's icub_teleop/, models/ and diagrams/ are exported as the
-package `icub_teleop_rev` (ab_controller.export_revision); each version
-builds its own teleop diagram of the scenario (no Meshcat, no plots) in its
-own Simulator, and the two advance in turns of `chunk` simulated seconds
-(the order reversed every turn) up to `duration` (the squat's 7 s by
-default), so that both see the same machine. Prints each one's real-time factor, the wall-time ratio, and
-whether either fell. Runs one after the other on this machine fall in
-phases whose speed differs by up to 2x; this is how closed-loop changes are
-judged.
+A is the revision --rev (a git revision, or `tree`), exported with its
+models/ and diagrams/ as the package `icub_teleop_a` (revision.py: either
+layout, flat or subpackages); B is the working tree's icub_teleop, or with
+--aa a second copy of A (`icub_teleop_b`), so that the ratio shows the
+tool's own noise. Each builds its own teleop diagram of the scenario (no
+Meshcat, no plots) in its own Simulator with the run's Simulator monitor,
+and the two advance in turns of
+`chunk` simulated seconds (the order reversed every turn) up to
+`duration` (the squat's 7 s by default), so that both see the same
+machine. Prints each one's real-time factor, the wall-time ratio B / A,
+whether either fell, and the largest difference of their final plant
+states (0: they simulate the same). Runs one after the other on this
+machine fall in phases whose speed differs by up to 2x; this is how
+closed-loop changes are judged.
 """
 
 import argparse
-import importlib
-import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
-from .ab_controller import export_revision
+from . import revision
 
 
 def build(package: str, scenario: str):
-    """(the simulator, initialised; the BuiltDiagram)."""
-    sc = importlib.import_module(f"{package}.scenario").load_scenario(scenario)
+    """(the simulator, initialised; the BuiltDiagram) of `package`'s scenario."""
+    sc = revision.symbol(package, "load_scenario")(scenario)
     sc.log.replay_html = False
     sc.log.plots = False
-    built = importlib.import_module(f"{package}.teleop_diagram").MakeTeleopDiagram(sc)
+    built = revision.symbol(package, "MakeTeleopDiagram")(sc)
     sim = Simulator(built.diagram)
     ApplySimulatorConfig(sc.simulator_config, sim)
+    # the run's own Simulator monitor (it stops a run whose controller cannot solve)
+    monitor = getattr(built, "simulator_monitor", None) or \
+        getattr(built, "extras", {}).get("monitor")
+    if monitor is not None:
+        sim.set_monitor(monitor)
     sim.Initialize()
     return sim, built
 
 
+# what a BuiltDiagram holds: typed fields now, an `extras` dict and an
+# `on_close` list in revisions before the typed BuiltDiagram
+def balance_monitor(built):
+    return built.monitor if hasattr(built, "monitor") else built.extras["systems"].monitor
+
+
+def close(built) -> None:
+    if hasattr(built, "close"):
+        built.close()
+    else:
+        for c in built.on_close:
+            c()
+
+
 def fell(package: str, built, sim) -> bool:
-    slices = importlib.import_module(f"{package}.balance_monitor").SLICES
-    mon = built.monitor
+    slices = revision.symbol(package, "SLICES")
+    mon = balance_monitor(built)
     b = mon.GetOutputPort("balance").Eval(mon.GetMyContextFromRoot(sim.get_context()))
     return bool(b[slices["fell"]][0] > 0.5)
 
 
+def plant_state(built, sim) -> np.ndarray:
+    plant = built.station.plant
+    return plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(sim.get_context()))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rev", default="HEAD", help="the revision to compare against (git)")
+    ap.add_argument("--rev", default="HEAD", help="A: a git revision, or 'tree'")
+    ap.add_argument("--aa", action="store_true", help="B = a second copy of A (the noise)")
     ap.add_argument("--scenario", default="squat")
     ap.add_argument("--duration", type=float, default=7.0, help="simulated seconds")
     ap.add_argument("--chunk", type=float, default=0.25, help="simulated seconds per turn")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        rev_pkg = export_revision(args.rev, Path(tmp), ("icub_teleop", "models", "diagrams"))
-        sys.path.insert(0, tmp)
+        pa = revision.load(args.rev, "icub_teleop_a", Path(tmp))
+        pb = revision.load(args.rev if args.aa else revision.TREE, "icub_teleop_b", Path(tmp))
+        la = f"A {args.rev}"
+        lb = f"B {args.rev} again" if args.aa else "B working tree"
         runs = {}
-        for label, pkg in ((args.rev, rev_pkg), ("working tree", "icub_teleop")):
+        for label, pkg in ((la, pa), (lb, pb)):
             sim, built = build(pkg, args.scenario)
             runs[label] = (pkg, sim, built)
         wall = {k: 0.0 for k in runs}
@@ -71,13 +103,18 @@ def main(argv=None) -> int:
                 sim.AdvanceTo(t)
                 wall[k] += time.perf_counter() - t0
             turn += 1
+        print(f"A: {revision.describe(args.rev)}; B: "
+              f"{'A again' if args.aa else revision.describe(revision.TREE)}")
         print(f"{args.scenario}, {args.duration:g} s simulated each, turns of {args.chunk:g} s:")
         for k, (pkg, sim, built) in runs.items():
-            print(f"  {k:>14}: real-time factor {args.duration / wall[k]:.3f}"
+            print(f"  {k:>16}: real-time factor {args.duration / wall[k]:.3f}"
                   f"{'  FELL' if fell(pkg, built, sim) else ''}")
-            built.close()
-        a, b = labels
-        print(f"  working tree / {args.rev} wall time: {wall[b] / wall[a]:.3f}")
+        xa, xb = (plant_state(runs[k][2], runs[k][1]) for k in labels)
+        d = float(np.abs(xa - xb).max()) if xa.shape == xb.shape else float("inf")
+        for _, _, built in runs.values():
+            close(built)
+        print(f"  B / A wall time: {wall[lb] / wall[la]:.3f}; largest final plant-state "
+              f"difference {d:.2e}")
     return 0
 
 

@@ -1,77 +1,72 @@
 """In-process A/B of the controller tick: a git revision of the package
-against the working tree, in alternating turns of ticks.
+against the working tree (or against itself, A/A), in alternating turns of
+ticks.
 
-    .venv/bin/python -m benchmarks.ab_controller [--rev HEAD] [--stack shipped|paper]
-                                                 [--ticks 1500] [--overshoot 0.25]
+    .venv/bin/python -m benchmarks.ab_controller [--rev HEAD] [--aa] [--stack shipped|paper]
+                                                 [--ticks 1500] [--overshoot 0] [--repeats 1]
 
-The revision's icub_teleop/ and models/ are exported (git archive) into a
-temporary folder as the package `icub_teleop_rev`, so both versions run in
-one process: each its own DifferentialIkController (its own
+A is the revision --rev (a git revision, or `tree`), exported with its
+models/ as the package `icub_teleop_a` (revision.py: either layout, flat
+or subpackages); B is the working tree's icub_teleop, or with --aa a second
+copy of A (`icub_teleop_b`), so that the ratio shows the tool's own noise.
+Both run in one process: each its own DifferentialIkController (its own
 controller.yaml) in a Simulator on the same reference motion
-(bench_controller.controller_sim), advanced in turns of 10 ticks. Prints each
-one's median tick and the ratio, and the largest difference between their
-commands (0: the change computes the same). This is how the README's
-"in-process A/B" figures of controller changes are measured: on this
-machine, runs one after the other can fall in phases of different speed.
+(bench_controller.controller_sim), advanced in turns of 10 ticks, the order
+reversed every turn. Prints each one's median tick, the ratio B / A, and
+the largest difference between their commands (0: they compute the same).
+Runs one after the other on this machine fall in phases of different
+speed; only a ratio measured this way says whether a change is faster.
 """
 
 import argparse
-import shutil
-import subprocess
-import sys
+import statistics
 import tempfile
 from dataclasses import replace
 from pathlib import Path
 
+from . import revision
 from .bench_controller import run_alternating
-
-REPO = Path(__file__).resolve().parent.parent
-
-
-def export_revision(rev: str, into: Path, folders: tuple = ("icub_teleop", "models")) -> str:
-    """git archive `rev`'s `folders` (the package and its data) into `into`,
-    the package renamed icub_teleop_rev; its module name. Revisions before
-    the package imported itself only relatively (a8bc1ca) are made to by
-    rewriting its absolute imports of itself."""
-    archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, *folders],
-                             check=True, capture_output=True).stdout
-    subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
-    shutil.move(str(into / "icub_teleop"), str(into / "icub_teleop_rev"))
-    for f in (into / "icub_teleop_rev").rglob("*.py"):
-        text = f.read_text()
-        new = (text.replace("from icub_teleop.", "from icub_teleop_rev.")
-               .replace('f"icub_teleop.motion.', 'f"icub_teleop_rev.motion.'))
-        if new != text:
-            f.write_text(new)
-    return "icub_teleop_rev"
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rev", default="HEAD", help="the revision to compare against (git)")
+    ap.add_argument("--rev", default="HEAD", help="A: a git revision, or 'tree'")
+    ap.add_argument("--aa", action="store_true", help="B = a second copy of A (the noise)")
     ap.add_argument("--stack", choices=["shipped", "paper"], default="shipped")
     ap.add_argument("--ticks", type=int, default=1500)
     ap.add_argument("--overshoot", type=float, default=0.0,
                     help="reference motion past the joint ranges, as a fraction of each range")
+    ap.add_argument("--repeats", type=int, default=1, help="A/B runs, each with new simulators")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        package = export_revision(args.rev, Path(tmp))
-        sys.path.insert(0, tmp)
+        pa = revision.load(args.rev, "icub_teleop_a", Path(tmp))
+        pb = revision.load(args.rev if args.aa else revision.TREE, "icub_teleop_b", Path(tmp))
+        la = f"A {args.rev}"
+        lb = f"B {args.rev} again" if args.aa else "B working tree"
         variants = {}
-        for label, pkg in ((args.rev, package), ("working tree", "icub_teleop")):
-            dk = __import__(f"{pkg}.diff_ik_controller", fromlist=["load_controller_config"])
-            cfg = dk.load_controller_config()
+        for label, pkg in ((la, pa), (lb, pb)):
+            cfg = revision.symbol(pkg, "load_controller_config")()
             if args.stack == "paper":
-                cfg = replace(cfg, stack=dk.PAPER_STACK)
+                cfg = replace(cfg, stack=revision.symbol(pkg, "PAPER_STACK"))
             variants[label] = {"cfg": cfg, "package": pkg}
-        res = run_alternating(variants, args.ticks, overshoot=args.overshoot)
-    a, b = (res[k] for k in variants)
-    print(f"{args.stack} stack, {args.ticks} ticks each, overshoot {args.overshoot}:")
-    for k, r in res.items():
-        t = r["tick_ms"]
-        print(f"  {k:>14}: tick median {t['median']:.3f} ms (p10 {t['p10']:.3f}, p90 {t['p90']:.3f})")
-    print(f"  working tree / {args.rev}: {b['tick_ms']['median'] / a['tick_ms']['median']:.3f}; "
-          f"largest command difference {b['max_command_difference']:.2e}")
+        print(f"A: {revision.describe(args.rev)}; B: "
+              f"{'A again' if args.aa else revision.describe(revision.TREE)}")
+        print(f"{args.stack} stack, {args.ticks} ticks each, overshoot {args.overshoot}:")
+        ratios = []
+        for i in range(args.repeats):
+            res = run_alternating(variants, args.ticks, overshoot=args.overshoot)
+            a, b = res[la], res[lb]
+            ratios.append(b["tick_ms"]["median"] / a["tick_ms"]["median"])
+            for k, r in res.items():
+                t = r["tick_ms"]
+                print(f"  {k:>16}: tick median {t['median']:.3f} ms "
+                      f"(p10 {t['p10']:.3f}, p90 {t['p90']:.3f})")
+            print(f"  run {i + 1}: B / A tick {ratios[-1]:.3f}; largest command difference "
+                  f"{b['max_command_difference']:.2e}", flush=True)
+        if args.repeats > 1:
+            print(f"  B / A tick over {args.repeats} runs: median "
+                  f"{statistics.median(ratios):.3f} (min {min(ratios):.3f}, "
+                  f"max {max(ratios):.3f})")
     return 0
 
 

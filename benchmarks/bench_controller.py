@@ -22,7 +22,7 @@ qpsolvers backend. Its tick: the posture target set from the new reference
 (as ours sets its references from its inputs) + configuration.update
 (forward kinematics + Jacobians) + solve_ik + integrate.
 
-    .venv/bin/python benchmarks/bench_controller.py [--ticks 2000] [--json out.json]
+    .venv/bin/python -m benchmarks.bench_controller [--ticks 2000] [--json out.json]
 """
 
 import argparse
@@ -39,6 +39,8 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from icub_teleop.control.controller import load_controller_config
 from icub_teleop.robot.icub import joint_groups
 from icub_teleop.robot.station import MakeKinematicPlant
+
+from .revision import symbol
 
 UPPER_GROUPS = ("torso", "head", "left_arm", "right_arm")
 # the reference motions: within the joint ranges (teleoperation as usual), and
@@ -99,19 +101,15 @@ def stats(x) -> dict:
 
 def controller_sim(ticks: int, cfg=None, overshoot: float = 0.0, package: str = "icub_teleop"):
     """The DifferentialIkController of `package` (icub_teleop, or a copy of
-    another revision of it, see ab_controller.py) with config `cfg` (default:
-    controller.yaml) in a Simulator, its q_desired from UpperBodyReference and
-    its plant_state fixed at the start posture. (simulator, controller,
-    reference, config, plant, icub), initialised."""
-    import importlib
-
-    dk = importlib.import_module(f"{package}.diff_ik_controller")
-    joint_groups_of = importlib.import_module(f"{package}.robot").joint_groups
-    plant, icub = dk.MakeKinematicPlant()
-    cfg = cfg or dk.load_controller_config()
+    another revision of it in either layout, see revision.py) with config
+    `cfg` (default: its controller.yaml) in a Simulator, its q_desired from
+    UpperBodyReference and its plant_state fixed at the start posture.
+    (simulator, controller, reference, config, plant, icub), initialised."""
+    plant, icub = symbol(package, "MakeKinematicPlant")()
+    cfg = cfg or symbol(package, "load_controller_config")()
     builder = DiagramBuilder()
-    ctrl = builder.AddSystem(dk.DifferentialIkController(plant, icub, cfg))
-    names = joint_groups_of()
+    ctrl = builder.AddSystem(symbol(package, "DifferentialIkController")(plant, icub, cfg))
+    names = symbol(package, "joint_groups")()
     idx = np.array([icub.joint_names.index(n) for g in UPPER_GROUPS for n in names[g]])
     q0 = plant.GetPositions(plant.CreateDefaultContext())
     amp = np.array([np.radians(4.0) if "wrist" in icub.joint_names[j] else np.radians(15.0)

@@ -44,6 +44,7 @@ import shutil
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -390,17 +391,17 @@ def _fmt(d: float) -> str:
 
 def write_report(path: Path, comparisons: list, sides: dict, args, skipped: dict) -> None:
     tol = args.tol
+    layout = {k: revision.layout_of(s.root / "icub_teleop") for k, s in sides.items()}
+    duration = "each scenario its own" if args.duration is None else f"{args.duration:g} s"
     lines = [
         "# Same outputs",
         "",
         f"`python -m benchmarks.same_outputs {' '.join(args.argv)}`",
         "",
-        f"- revision: {revision.describe(args.rev)}, layout {revision.layout_of(sides['rev'].root / 'icub_teleop')}",
-        f"- against: {revision.describe(revision.TREE)}, layout "
-        f"{revision.layout_of(sides['tree'].root / 'icub_teleop')}",
+        f"- revision: {revision.describe(args.rev)}, layout {layout['rev']}",
+        f"- against: {revision.describe(revision.TREE)}, layout {layout['tree']}",
         f"- tolerance: largest absolute difference <= {tol:g}",
-        f"- duration: {'each scenario its own' if args.duration is None else f'{args.duration:g} s'}"
-        f"; replayed take: {args.take}",
+        f"- duration: {duration}; replayed take: {args.take}",
         f"- run at {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
         "",
         "| case | result | numbers compared | largest difference | exit codes (rev, tree) "
@@ -472,7 +473,10 @@ def main(argv=None) -> int:
     out = args.out or revision.REPO / "logs" / \
         f"same_outputs-{datetime.now(timezone.utc):%Y%m%dT%H%M%SZ}"
     out.mkdir(parents=True, exist_ok=True)
-    rev_root = out / "_rev_src"
+    # the export runs from DIR/_rev_src; a comparison alone exports into a
+    # folder of its own (an earlier call may still be running from DIR/_rev_src)
+    scratch = tempfile.TemporaryDirectory() if args.compare_only else None
+    rev_root = Path(scratch.name) / "rev" if scratch else out / "_rev_src"
     if rev_root.exists():
         shutil.rmtree(rev_root)
     revision.export(args.rev, rev_root)
@@ -526,7 +530,9 @@ def main(argv=None) -> int:
                                     "max_abs": d if math.isfinite(d) else "inf"}
                                    for w, k, det, d in c.differences]}
                   for c in comparisons]}, indent=1))
-    if not args.keep_export:
+    if scratch is not None:
+        scratch.cleanup()
+    elif not args.keep_export:
         shutil.rmtree(rev_root, ignore_errors=True)
     print((out / "report.md").read_text())
     bad = [c.case for c in comparisons if (c.differences or c.error) and not c.informational]

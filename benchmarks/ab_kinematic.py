@@ -1,0 +1,101 @@
+"""In-process A/B of the kinematic fast path's frames per second: a git
+revision of the package against the working tree (or against itself,
+A/A), in alternating runs over one recording.
+
+    .venv/bin/python -m benchmarks.ab_kinematic [--rev HEAD] [--aa] [--source PATH]
+                                                [--repeats 6]
+
+A is the revision --rev (a git revision, or `tree`), exported with its
+models/ and diagrams/ as the package `icub_teleop_a` (revision.py: either
+layout, flat or subpackages); B is the working tree's icub_teleop, or with
+--aa a second copy of A (`icub_teleop_b`), so that the ratio shows the
+tool's own noise. Each retargets the recording with its own fast path
+(retarget_kinematic, what `icub-teleop run replay --kinematic` runs) as
+bench_kinematic measures it: the replay scenario, double support (support
+phases off), one tick per frame at the recording's rate, no lead-in, the
+setup made once and timed apart. The runs alternate A, B, B, A, ... so
+that both see the same machine. Prints each one's frames per wall second
+(median over the runs), the ratio B / A (above 1: B is faster), and the
+largest difference of their commands (0: they compute the same).
+"""
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import revision
+from .common import quiet
+
+KICKING = Path("/work/shared/data/mvnx/inria_7x10_kicking-003.mvnx")
+
+
+class FastPath:
+    """`package`'s fast path on `source`, set up once."""
+
+    def __init__(self, package: str, source: str) -> None:
+        sc = revision.symbol(package, "load_scenario")("replay")
+        sc.motion.source = source
+        sc.requires_input = False
+        sc.support_phase.enabled = False
+        self.scenario = sc
+        self.motion = revision.symbol(package, "load_motion")(
+            source, height=sc.motion.height_m, rate_hz=sc.motion.rate_hz)
+        self.period_s = 1.0 / self.motion.rate_hz
+        self.end_s = float(self.motion.t[-1] - self.motion.t[0])
+        self.setup = revision.symbol(package, "KinematicSetup").make(
+            revision.symbol(package, "with_periods")(sc, self.period_s))
+        self.retarget = revision.symbol(package, "retarget_kinematic")
+
+    def run(self) -> tuple[float, np.ndarray]:
+        """(frames per wall second, the commands q_cmd of every tick)."""
+        t0 = time.perf_counter()
+        r = self.retarget(self.motion, self.scenario, period_s=self.period_s, end_s=self.end_s,
+                          setup=self.setup, shift=False)
+        wall = time.perf_counter() - t0
+        return (len(r["t"]) - 1) / wall, np.asarray(r["q_cmd"])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rev", default="HEAD", help="A: a git revision, or 'tree'")
+    ap.add_argument("--aa", action="store_true", help="B = a second copy of A (the noise)")
+    ap.add_argument("--source", default=str(KICKING) if KICKING.is_file() else "synthetic:squat",
+                    help="the recording (default: the real 240 Hz kicking take)")
+    ap.add_argument("--repeats", type=int, default=6, help="runs of each")
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp, quiet():
+        pa = revision.load(args.rev, "icub_teleop_a", Path(tmp))
+        pb = revision.load(args.rev if args.aa else revision.TREE, "icub_teleop_b", Path(tmp))
+        la = f"A {args.rev}"
+        lb = f"B {args.rev} again" if args.aa else "B working tree"
+        paths = {la: FastPath(pa, args.source), lb: FastPath(pb, args.source)}
+        fps = {k: [] for k in paths}
+        first = {}
+        labels = list(paths)
+        for i in range(args.repeats):
+            for k in (labels if i % 2 == 0 else labels[::-1]):
+                f, q = paths[k].run()
+                fps[k].append(f)
+                first.setdefault(k, q)
+    qa, qb = first[la], first[lb]
+    d = float(np.abs(qa - qb).max()) if qa.shape == qb.shape else float("inf")
+    print(f"A: {revision.describe(args.rev)}; B: "
+          f"{'A again' if args.aa else revision.describe(revision.TREE)}")
+    print(f"{args.source}: {paths[la].motion.num_samples} frames at "
+          f"{paths[la].motion.rate_hz:g} Hz, {args.repeats} runs each:")
+    for k, v in fps.items():
+        print(f"  {k:>16}: {statistics.median(v):.1f} frames/s (min {min(v):.1f}, "
+              f"max {max(v):.1f})")
+    pair = [b / a for a, b in zip(fps[la], fps[lb])]
+    print(f"  B / A frames/s: {statistics.median(fps[lb]) / statistics.median(fps[la]):.3f} "
+          f"(run by run: {', '.join(f'{x:.3f}' for x in pair)}); largest command "
+          f"difference {d:.2e}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
