@@ -111,6 +111,7 @@ class Comparison:
     runs: dict = field(default_factory=dict)  # side name -> Run
     differences: list = field(default_factory=list)  # (what, key, detail, max_abs)
     within_tol: list = field(default_factory=list)  # (what, key, max_abs), 0 < max_abs <= tol
+    first_change: list = field(default_factory=list)  # (t [s], signal, rows) of the first change
     new_keys: list = field(default_factory=list)  # in the tree only
     compared: int = 0  # numbers compared
     bit_identical: bool = True
@@ -239,18 +240,38 @@ def compare_signals(A: dict, B: dict, cmp: Comparison, tol: float) -> None:
             d[SIGNAL_EXCLUDED[name][0](d.shape[0])] = 0.0
         changed = bool(d.any())
         m = float(d.max()) if d.size else 0.0
+        t = B.get(f"{name}.t")
+        if changed and d.ndim == 2 and t is not None and t.shape == (d.shape[1],):
+            col = int(np.flatnonzero(d.any(axis=0))[0])
+            cmp.first_change.append((float(t[col]), name, np.flatnonzero(d[:, col])))
         detail = ""
         if m > tol and d.ndim == 2:
             rows = np.flatnonzero(d.max(axis=1) > tol)
             col = int(np.flatnonzero((d > tol).any(axis=0))[0])
-            t = B.get(f"{name}.t")
             when = f" from t = {float(t[col]):.4g} s" if t is not None and t.shape == (
                 d.shape[1],) else f" from column {col}"
             worst = int(np.argmax(d.max(axis=1)))
-            detail = (f"{rows.size} of {d.shape[0]} rows > tol (worst row {worst}: "
-                      f"rows {_ranges(rows)}){when}")
+            names = _row_names(name, d.shape[0])
+            detail = (f"{rows.size} of {d.shape[0]} rows > tol (worst row {worst}"
+                      f"{f' {names[worst]}' if names else ''}: rows {_ranges(rows)}){when}")
         _count_number(cmp, "signals", name, m, tol, changed, d.size, detail)
     cmp.new_keys += [f"signals:{n}" for n in B if n not in A]
+
+
+def _row_names(name: str, n: int) -> list:
+    """Names of the rows of signal `name` where the working tree says them
+    (the balance monitor's SLICES), else []."""
+    if name != "balance":
+        return []
+    try:
+        slices = revision.symbol("icub_teleop", "SLICES")
+    except (ImportError, AttributeError, KeyError, RuntimeError):
+        return []
+    names = [""] * n
+    for field_name, s in slices.items():
+        for i in range(s.start, min(s.stop, n)):
+            names[i] = field_name if s.stop - s.start == 1 else f"{field_name}[{i - s.start}]"
+    return names if all(names) else []
 
 
 def _ranges(idx: np.ndarray) -> str:
@@ -404,7 +425,7 @@ def write_report(path: Path, comparisons: list, sides: dict, args, skipped: dict
         f"- duration: {duration}; replayed take: {args.take}",
         f"- run at {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
         "",
-        "| case | result | numbers compared | largest difference | exit codes (rev, tree) "
+        "| case | result | numbers compared | largest numeric difference | exit codes (rev, tree) "
         "| wall s (rev, tree) |",
         "|---|---|---|---|---|---|",
     ]
@@ -435,6 +456,11 @@ def write_report(path: Path, comparisons: list, sides: dict, args, skipped: dict
             lines += [f"| {w} | `{k}` | {_fmt(d)} | {det} |" for w, k, det, d in diffs[:60]]
             if len(diffs) > 60:
                 lines.append(f"| ... | {len(diffs) - 60} more | | |")
+        if c.first_change:
+            t0 = min(x[0] for x in c.first_change)
+            first = sorted((n, r) for t, n, r in c.first_change if t == t0)
+            lines += ["", f"First change (any bit): t = {t0:.4g} s in " + ", ".join(
+                f"`{n}` rows {_ranges(r)}" for n, r in first)]
         if c.within_tol:
             w = sorted(c.within_tol, key=lambda x: -x[2])
             lines += ["", "Not bit-identical, within the tolerance: " + ", ".join(
