@@ -30,7 +30,6 @@ DATA_FOLDERS = ("icub_teleop", "models", "diagrams")
 LAYOUTS: dict[str, dict[str, str]] = {
     # the flat package (up to e105030)
     "flat": {
-        "cli": "cli",
         "DifferentialIkController": "diff_ik_controller",
         "load_controller_config": "diff_ik_controller",
         "PAPER_STACK": "diff_ik_controller",
@@ -46,7 +45,6 @@ LAYOUTS: dict[str, dict[str, str]] = {
     },
     # subpackages along the data flow
     "subpackages": {
-        "cli": "app.cli",
         "DifferentialIkController": "control.controller",
         "load_controller_config": "control.controller",
         "PAPER_STACK": "control.controller",
@@ -61,6 +59,9 @@ LAYOUTS: dict[str, dict[str, str]] = {
         "load_motion": "motion.load",
     },
 }
+
+# the module of each layout's command line (`python -m PACKAGE.MODULE`)
+CLI_MODULES = {"flat": "cli", "subpackages": "app.cli"}
 
 # package name -> layout, for the packages this process imported through load()
 _LAYOUT_OF_PACKAGE: dict[str, str] = {}
@@ -77,7 +78,7 @@ def layout_of(package_dir: Path) -> str:
 
 def cli_module(package_dir: Path, package: str = "icub_teleop") -> str:
     """The module `python -m` runs for the package's command line."""
-    return f"{package}.{LAYOUTS[layout_of(package_dir)]['cli']}"
+    return f"{package}.{CLI_MODULES[layout_of(package_dir)]}"
 
 
 def describe(source: str) -> str:
