@@ -1,8 +1,9 @@
 """Same outputs: every scenario run at an older revision and at the working
 tree, their summaries and signals compared.
 
-    .venv/bin/python -m benchmarks.same_outputs --rev REV [--scenarios NAME ...]
-        [--take PATH] [--out DIR] [--duration S] [--tol 1e-9] [--timeout S]
+    .venv/bin/python -m benchmarks.same_outputs --rev REV [--against REV2]
+        [--scenarios NAME ...] [--take PATH] [--out DIR] [--duration S] [--tol 1e-9]
+        [--timeout S] [--compare-only]
 
 REV's icub_teleop/, models/ and diagrams/ are exported (git archive) into
 DIR/_rev_src; each case then runs twice as a subprocess of this same
@@ -11,6 +12,9 @@ through each side's own command line (the flat layout's `python -m
 icub_teleop.cli`, the subpackages' `python -m icub_teleop.app.cli`), one
 run at a time, into DIR/rev/CASE and DIR/tree/CASE. Each side runs its own
 diagrams/CASE.yaml, with plots and replay.html turned off (DIR/scenarios/).
+--against REV2 compares REV with another revision instead of the working
+tree (exported into DIR/_against_src, runs in DIR/against/CASE): the
+commits between two revisions can be bisected without checking them out.
 
 Cases (default: all but live):
   every scenario in diagrams/ (stand, squat, hip_roll, grasp, fall_back,
@@ -23,7 +27,7 @@ Cases (default: all but live):
     never counted as a difference.
 
 Compared: summary.json, every key recursively (numbers to --tol, anything
-else for equality; a key only the working tree has is listed as new, one
+else for equality; a key only the newer side has is listed as new, one
 only the revision has is a difference), and signals.npz, every array
 (shapes equal, largest absolute difference <= --tol, NaN equal to NaN),
 except the wall-clock figures listed in SUMMARY_EXCLUDED and
@@ -82,7 +86,7 @@ DEFAULT_TAKE = Path("/work/shared/data/yarp/N-squat")
 
 @dataclass
 class Side:
-    name: str  # "rev" or "tree"
+    name: str  # "rev", and "tree" (or "against" for --against)
     source: str  # the git revision, or revision.TREE
     root: Path  # what PYTHONPATH points at (holds icub_teleop/, models/, diagrams/)
     cli: str = ""  # the module `python -m` runs
@@ -160,14 +164,14 @@ def _num_diff(a: float, b: float) -> float:
 
 
 def compare_summary(a: Any, b: Any, cmp: Comparison, tol: float, path: str = "") -> None:
-    """Every key of summary a (the revision) against b (the tree), into cmp."""
+    """Every key of summary a (the revision) against b (the newer side), into cmp."""
     if isinstance(a, dict) and isinstance(b, dict):
         for k in a:
             p = f"{path}.{k}" if path else k
             if _excluded_key(k):
                 continue
             if k not in b:
-                cmp.differences.append(("summary", p, "missing in the working tree", math.inf))
+                cmp.differences.append(("summary", p, "missing in the newer side", math.inf))
             elif k == "warnings":
                 compare_summary(_without_realtime(a[k]), _without_realtime(b[k]), cmp, tol, p)
             else:
@@ -220,12 +224,12 @@ def _array_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def compare_signals(A: dict, B: dict, cmp: Comparison, tol: float) -> None:
-    """Every array of signals A (the revision) against B (the tree), into cmp."""
+    """Every array of signals A (the revision) against B (the newer side), into cmp."""
     for name in A:
         if name.endswith("_ms"):
             continue
         if name not in B:
-            cmp.differences.append(("signals", name, "missing in the working tree", math.inf))
+            cmp.differences.append(("signals", name, "missing in the newer side", math.inf))
             continue
         a, b = A[name], B[name]
         if a.shape != b.shape:
@@ -288,7 +292,7 @@ def _ranges(idx: np.ndarray) -> str:
 
 
 def compare_runs(cmp: Comparison, tol: float) -> None:
-    ra, rb = cmp.runs["rev"], cmp.runs["tree"]
+    ra, rb = cmp.runs["rev"], next(r for k, r in cmp.runs.items() if k != "rev")
     if ra.exit_code != rb.exit_code:
         cmp.differences.append(("run", "exit code", f"{ra.exit_code} -> {rb.exit_code}",
                                 math.inf))
@@ -419,18 +423,19 @@ def write_report(path: Path, comparisons: list, sides: dict, args, skipped: dict
         "",
         f"`python -m benchmarks.same_outputs {' '.join(args.argv)}`",
         "",
-        f"- revision: {revision.describe(args.rev)}, layout {layout['rev']}",
-        f"- against: {revision.describe(revision.TREE)}, layout {layout['tree']}",
+        f"- revision: {revision.describe(args.rev)}, layout {layout['rev']} (DIR/rev)",
+        f"- against: {revision.describe(args.against or revision.TREE)}, layout "
+        f"{layout[args.bname]} (DIR/{args.bname})",
         f"- tolerance: largest absolute difference <= {tol:g}",
         f"- duration: {duration}; replayed take: {args.take}",
         f"- run at {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
         "",
-        "| case | result | numbers compared | largest numeric difference | exit codes (rev, tree) "
-        "| wall s (rev, tree) |",
+        "| case | result | numbers compared | largest numeric difference "
+        f"| exit codes (rev, {args.bname}) | wall s (rev, {args.bname}) |",
         "|---|---|---|---|---|---|",
     ]
     for c in comparisons:
-        ra, rb = c.runs.get("rev"), c.runs.get("tree")
+        ra, rb = c.runs.get("rev"), c.runs.get(args.bname)
         lines.append(
             f"| {c.case} | {c.status(tol)} | {c.compared} | {_fmt(c.max_abs)} | "
             f"{ra.exit_code if ra else '-'}, {rb.exit_code if rb else '-'} | "
@@ -467,7 +472,7 @@ def write_report(path: Path, comparisons: list, sides: dict, args, skipped: dict
                 f"{k} `{n}` {_fmt(d)}" for k, n, d in w[:12]) + (
                 f", and {len(w) - 12} more" if len(w) > 12 else "")]
         if c.new_keys:
-            lines += ["", f"New in the working tree (not compared): "
+            lines += ["", f"New in the newer side (not compared): "
                           f"{', '.join(f'`{k}`' for k in c.new_keys)}"]
     path.write_text("\n".join(lines) + "\n")
 
@@ -476,6 +481,8 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rev", required=True, help="the older revision (git)")
+    ap.add_argument("--against", default=None,
+                    help="compare with this revision (git) instead of the working tree")
     ap.add_argument("--scenarios", nargs="*", default=None,
                     help="cases (default: every scenario in diagrams/ but live, "
                          "and replay_kinematic)")
@@ -489,11 +496,13 @@ def main(argv=None) -> int:
                     help="simulated seconds of the live case")
     ap.add_argument("--tol", type=float, default=1e-9)
     ap.add_argument("--timeout", type=float, default=3600.0, help="per run [s]")
-    ap.add_argument("--keep-export", action="store_true", help="keep DIR/_rev_src")
+    ap.add_argument("--keep-export", action="store_true",
+                    help="keep DIR/_rev_src (and DIR/_against_src)")
     ap.add_argument("--compare-only", action="store_true",
                     help="compare the runs an earlier call left in --out, run nothing")
     args = ap.parse_args(argv)
     args.argv = argv
+    args.bname = "against" if args.against else "tree"
     if args.compare_only and not args.out:
         ap.error("--compare-only needs --out DIR of an earlier call")
     out = args.out or revision.REPO / "logs" / \
@@ -502,21 +511,26 @@ def main(argv=None) -> int:
     # the export runs from DIR/_rev_src; a comparison alone exports into a
     # folder of its own (an earlier call may still be running from DIR/_rev_src)
     scratch = tempfile.TemporaryDirectory() if args.compare_only else None
-    rev_root = Path(scratch.name) / "rev" if scratch else out / "_rev_src"
-    if rev_root.exists():
-        shutil.rmtree(rev_root)
-    revision.export(args.rev, rev_root)
-    sides = {"rev": Side("rev", args.rev, rev_root),
-             "tree": Side("tree", revision.TREE, revision.REPO)}
+    roots = {}
+    for name, source in (("rev", args.rev), ("against", args.against)):
+        if source is None:
+            continue
+        roots[name] = Path(scratch.name) / name if scratch else out / f"_{name}_src"
+        if roots[name].exists():
+            shutil.rmtree(roots[name])
+        revision.export(source, roots[name])
+    sides = {"rev": Side("rev", args.rev, roots["rev"]),
+             args.bname: Side(args.bname, args.against or revision.TREE,
+                              roots.get("against", revision.REPO))}
     for s in sides.values():
         s.cli = revision.cli_module(s.root / "icub_teleop")
         _check_import(s)
-    in_both = set(cases_of(sides["rev"])) & set(cases_of(sides["tree"]))
+    in_both = set(cases_of(sides["rev"])) & set(cases_of(sides[args.bname]))
     skipped = {}
     if args.scenarios:
         cases = list(args.scenarios)
     else:
-        cases = [c for c in cases_of(sides["tree"]) if c != "live"] + ["replay_kinematic"]
+        cases = [c for c in cases_of(sides[args.bname]) if c != "live"] + ["replay_kinematic"]
         skipped["live"] = INFORMATIONAL["live"] + " (run it with --scenarios live)"
     for c in [c for c in cases if c not in in_both and c != "replay_kinematic"]:
         cases.remove(c)
@@ -529,7 +543,7 @@ def main(argv=None) -> int:
     comparisons = []
     for i, case in enumerate(cases):
         cmp = Comparison(case, "")
-        order = ("rev", "tree") if i % 2 == 0 else ("tree", "rev")
+        order = ("rev", args.bname) if i % 2 == 0 else (args.bname, "rev")
         for name in order:
             if args.compare_only:
                 run, shown = earlier_run(sides[name], case, out)
@@ -537,7 +551,7 @@ def main(argv=None) -> int:
                 print(f"same_outputs: {case} at {name} ...", file=sys.stderr, flush=True)
                 run, shown = run_case(sides[name], case, args, out)
             cmp.runs[name] = run
-            if name == "tree":
+            if name != "rev":
                 cmp.command = shown
         compare_runs(cmp, args.tol)
         comparisons.append(cmp)
@@ -546,7 +560,8 @@ def main(argv=None) -> int:
         write_report(out / "report.md", comparisons, sides, args, skipped)
     write_report(out / "report.md", comparisons, sides, args, skipped)
     (out / "report.json").write_text(json.dumps({
-        "rev": revision.describe(args.rev), "tree": revision.describe(revision.TREE),
+        "rev": revision.describe(args.rev),
+        "against": revision.describe(args.against or revision.TREE),
         "tol": args.tol, "skipped": skipped,
         "cases": [{"case": c.case, "status": c.status(args.tol), "compared": c.compared,
                    "max_abs": c.max_abs if math.isfinite(c.max_abs) else "inf",
@@ -559,7 +574,8 @@ def main(argv=None) -> int:
     if scratch is not None:
         scratch.cleanup()
     elif not args.keep_export:
-        shutil.rmtree(rev_root, ignore_errors=True)
+        for root in roots.values():
+            shutil.rmtree(root, ignore_errors=True)
     print((out / "report.md").read_text())
     bad = [c.case for c in comparisons if (c.differences or c.error) and not c.informational]
     return 1 if bad else 0
