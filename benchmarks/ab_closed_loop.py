@@ -14,8 +14,9 @@ Meshcat, no plots) in its own Simulator with the run's Simulator monitor,
 and the two advance in turns of
 `chunk` simulated seconds (the order reversed every turn) up to
 `duration` (the squat's 7 s by default), so that both see the same
-machine. Prints each one's real-time factor, the wall-time ratio B / A,
-whether either fell, and the largest difference of their final plant
+machine. Prints each one's real-time factor, the wall-time ratio B / A
+and the ratio of the thread's CPU time (it moves less with the other jobs
+on the machine), whether either fell, and the largest difference of their final plant
 states (0: they simulate the same). Runs one after the other on this
 machine fall in phases whose speed differs by up to 2x; this is how
 closed-loop changes are judged.
@@ -93,28 +94,31 @@ def main(argv=None) -> int:
             sim, built = build(pkg, args.scenario)
             runs[label] = (pkg, sim, built)
         wall = {k: 0.0 for k in runs}
+        cpu = {k: 0.0 for k in runs}
         labels = list(runs)
         t, turn = 0.0, 0
         while t < args.duration - 1e-9:
             t = min(t + args.chunk, args.duration)
             for k in (labels if turn % 2 == 0 else labels[::-1]):
                 sim = runs[k][1]
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.thread_time()
                 sim.AdvanceTo(t)
                 wall[k] += time.perf_counter() - t0
+                cpu[k] += time.thread_time() - c0
             turn += 1
         print(f"A: {revision.describe(args.rev)}; B: "
               f"{'A again' if args.aa else revision.describe(revision.TREE)}")
         print(f"{args.scenario}, {args.duration:g} s simulated each, turns of {args.chunk:g} s:")
         for k, (pkg, sim, built) in runs.items():
-            print(f"  {k:>16}: real-time factor {args.duration / wall[k]:.3f}"
-                  f"{'  FELL' if fell(pkg, built, sim) else ''}")
+            fall = "  FELL" if fell(pkg, built, sim) else ""
+            print(f"  {k:>16}: real-time factor {args.duration / wall[k]:.3f} (per CPU "
+                  f"second {args.duration / cpu[k]:.3f}){fall}")
         xa, xb = (plant_state(runs[k][2], runs[k][1]) for k in labels)
         d = float(np.abs(xa - xb).max()) if xa.shape == xb.shape else float("inf")
         for _, _, built in runs.values():
             close(built)
-        print(f"  B / A wall time: {wall[lb] / wall[la]:.3f}; largest final plant-state "
-              f"difference {d:.2e}")
+        print(f"  B / A wall time: {wall[lb] / wall[la]:.3f}, CPU time {cpu[lb] / cpu[la]:.3f}; "
+              f"largest final plant-state difference {d:.2e}")
     return 0
 
 

@@ -3,7 +3,7 @@ revision of the package against the working tree (or against itself,
 A/A), in alternating runs over one recording.
 
     .venv/bin/python -m benchmarks.ab_kinematic [--rev HEAD] [--aa] [--source PATH]
-                                                [--repeats 6]
+                                                [--repeats 10]
 
 A is the revision --rev (a git revision, or `tree`), exported with its
 models/ and diagrams/ as the package `icub_teleop_a` (revision.py: either
@@ -15,8 +15,10 @@ bench_kinematic measures it: the replay scenario, double support (support
 phases off), one tick per frame at the recording's rate, no lead-in, the
 setup made once and timed apart. The runs alternate A, B, B, A, ... so
 that both see the same machine. Prints each one's frames per wall second
-(median over the runs), the ratio B / A (above 1: B is faster), and the
-largest difference of their commands (0: they compute the same).
+and per CPU second of the thread (median over the runs; the CPU figure
+moves less with the other jobs on the machine), the ratio B / A of each
+(the median of the ratios of neighbouring runs; above 1: B is faster), and
+the largest difference of their commands (0: they compute the same).
 """
 
 import argparse
@@ -50,13 +52,15 @@ class FastPath:
             revision.symbol(package, "with_periods")(sc, self.period_s))
         self.retarget = revision.symbol(package, "retarget_kinematic")
 
-    def run(self) -> tuple[float, np.ndarray]:
-        """(frames per wall second, the commands q_cmd of every tick)."""
-        t0 = time.perf_counter()
+    def run(self) -> tuple[float, float, np.ndarray]:
+        """(frames per wall second, per CPU second of the thread, the
+        commands q_cmd of every tick)."""
+        t0, c0 = time.perf_counter(), time.thread_time()
         r = self.retarget(self.motion, self.scenario, period_s=self.period_s, end_s=self.end_s,
                           setup=self.setup, shift=False)
-        wall = time.perf_counter() - t0
-        return (len(r["t"]) - 1) / wall, np.asarray(r["q_cmd"])
+        wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
+        frames = len(r["t"]) - 1
+        return frames / wall, frames / cpu, np.asarray(r["q_cmd"])
 
 
 def main(argv=None) -> int:
@@ -65,7 +69,7 @@ def main(argv=None) -> int:
     ap.add_argument("--aa", action="store_true", help="B = a second copy of A (the noise)")
     ap.add_argument("--source", default=str(KICKING) if KICKING.is_file() else "synthetic:squat",
                     help="the recording (default: the real 240 Hz kicking take)")
-    ap.add_argument("--repeats", type=int, default=6, help="runs of each")
+    ap.add_argument("--repeats", type=int, default=10, help="runs of each")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp, quiet():
         pa = revision.load(args.rev, "icub_teleop_a", Path(tmp))
@@ -74,12 +78,14 @@ def main(argv=None) -> int:
         lb = f"B {args.rev} again" if args.aa else "B working tree"
         paths = {la: FastPath(pa, args.source), lb: FastPath(pb, args.source)}
         fps = {k: [] for k in paths}
+        cpu_fps = {k: [] for k in paths}
         first = {}
         labels = list(paths)
         for i in range(args.repeats):
             for k in (labels if i % 2 == 0 else labels[::-1]):
-                f, q = paths[k].run()
+                f, fc, q = paths[k].run()
                 fps[k].append(f)
+                cpu_fps[k].append(fc)
                 first.setdefault(k, q)
     qa, qb = first[la], first[lb]
     d = float(np.abs(qa - qb).max()) if qa.shape == qb.shape else float("inf")
@@ -87,13 +93,15 @@ def main(argv=None) -> int:
           f"{'A again' if args.aa else revision.describe(revision.TREE)}")
     print(f"{args.source}: {paths[la].motion.num_samples} frames at "
           f"{paths[la].motion.rate_hz:g} Hz, {args.repeats} runs each:")
-    for k, v in fps.items():
+    for k in labels:
+        v, c = fps[k], cpu_fps[k]
         print(f"  {k:>16}: {statistics.median(v):.1f} frames/s (min {min(v):.1f}, "
-              f"max {max(v):.1f})")
-    pair = [b / a for a, b in zip(fps[la], fps[lb])]
-    print(f"  B / A frames/s: {statistics.median(fps[lb]) / statistics.median(fps[la]):.3f} "
-          f"(run by run: {', '.join(f'{x:.3f}' for x in pair)}); largest command "
-          f"difference {d:.2e}")
+              f"max {max(v):.1f}); per CPU second {statistics.median(c):.1f}")
+    for what, f in (("frames/s", fps), ("frames per CPU second", cpu_fps)):
+        pair = [b / a for a, b in zip(f[la], f[lb])]
+        print(f"  B / A {what}: {statistics.median(pair):.3f} (run by run: "
+              f"{', '.join(f'{x:.3f}' for x in pair)})")
+    print(f"  largest command difference {d:.2e}")
     return 0
 
 
