@@ -314,15 +314,21 @@ def compare_runs(cmp: Comparison, tol: float) -> None:
 def _scenario_file(side: Side, name: str, into: Path) -> Path:
     """side's diagrams/NAME.yaml with plots and replay.html off (when its
     Scenario has those switches), written into `into`."""
-    src = side.root / "diagrams" / f"{name}.yaml"
-    data = yaml.safe_load(src.read_text()) or {}
-    scenario_py = side.root / "icub_teleop" / ("app/scenario.py" if side.cli.endswith(
-        "app.cli") else "scenario.py")
+    text = (side.root / "diagrams" / f"{name}.yaml").read_text()
+    layout = revision.layout_of(side.root / "icub_teleop")
+    scenario_py = side.root / "icub_teleop" / (
+        "app/scenario.py" if layout == "subpackages" else "scenario.py")
     if "replay_html" in scenario_py.read_text():
-        data.setdefault("log", {}).update({"replay_html": False, "plots": False})
+        try:
+            data = yaml.safe_load(text) or {}
+            data.setdefault("log", {}).update({"replay_html": False, "plots": False})
+            text = yaml.safe_dump(data, sort_keys=False)
+        except yaml.YAMLError:  # Drake's tags (!Variant): add the section as text
+            if not any(line.startswith("log:") for line in text.splitlines()):
+                text += "\nlog:\n  replay_html: false\n  plots: false\n"
     into.mkdir(parents=True, exist_ok=True)
     out = into / f"{name}.yaml"
-    out.write_text(yaml.safe_dump(data, sort_keys=False))
+    out.write_text(text)
     return out
 
 
