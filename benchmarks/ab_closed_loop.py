@@ -2,24 +2,24 @@
 against the working tree (or against itself, A/A), in alternating chunks
 of simulated time.
 
-    .venv/bin/python -m benchmarks.ab_closed_loop [--rev HEAD] [--aa] [--scenario squat]
-                                                  [--duration 7] [--chunk 0.25]
+    .venv/bin/python -m benchmarks.ab_closed_loop [--rev HEAD] [--aa | --against REV2]
+                                   [--scenario squat] [--duration 7] [--chunk 0.25]
 
 A is the revision --rev (a git revision, or `tree`), exported with its
 models/ and diagrams/ as the package `icub_teleop_a` (revision.py: either
-layout, flat or subpackages); B is the working tree's icub_teleop, or with
---aa a second copy of A (`icub_teleop_b`), so that the ratio shows the
-tool's own noise. Each builds its own teleop diagram of the scenario (no
-Meshcat, no plots) in its own Simulator with the run's Simulator monitor,
-and the two advance in turns of
-`chunk` simulated seconds (the order reversed every turn) up to
-`duration` (the squat's 7 s by default), so that both see the same
-machine. Prints each one's real-time factor, the wall-time ratio B / A
-and the ratio of the thread's CPU time (it moves less with the other jobs
-on the machine), whether either fell, and the largest difference of their final plant
-states (0: they simulate the same). Runs one after the other on this
-machine fall in phases whose speed differs by up to 2x; this is how
-closed-loop changes are judged.
+layout, flat or subpackages); B is the working tree's icub_teleop (or with
+--against REV2 that revision, exported as `icub_teleop_b`), or with --aa a
+second copy of A, so that the ratio shows the tool's own noise. Each builds
+its own teleop diagram of the scenario (no Meshcat, no plots) in its own
+Simulator with the run's Simulator monitor, and the two advance in turns of
+`chunk` simulated seconds (the order reversed every turn) up to `duration`
+(the squat's 7 s by default), so that both see the same machine. Prints each
+one's real-time factor, the wall-time ratio B / A and the ratio of the
+thread's CPU time (it moves less with the other jobs on the machine),
+whether either fell, and the largest difference of their final plant states
+(0: they simulate the same). Runs one after the other on this machine fall
+in phases whose speed differs by up to 2x; this is how closed-loop changes
+are judged.
 """
 
 import argparse
@@ -80,15 +80,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rev", default="HEAD", help="A: a git revision, or 'tree'")
     ap.add_argument("--aa", action="store_true", help="B = a second copy of A (the noise)")
+    ap.add_argument("--against", default=None,
+                    help="B: this git revision instead of the working tree")
     ap.add_argument("--scenario", default="squat")
     ap.add_argument("--duration", type=float, default=7.0, help="simulated seconds")
     ap.add_argument("--chunk", type=float, default=0.25, help="simulated seconds per turn")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         pa = revision.load(args.rev, "icub_teleop_a", Path(tmp))
-        pb = revision.load(args.rev if args.aa else revision.TREE, "icub_teleop_b", Path(tmp))
+        b_source = args.rev if args.aa else (args.against or revision.TREE)
+        pb = revision.load(b_source, "icub_teleop_b", Path(tmp))
         la = f"A {args.rev}"
-        lb = f"B {args.rev} again" if args.aa else "B working tree"
+        lb = f"B {args.rev} again" if args.aa else (
+            f"B {args.against}" if args.against else "B working tree")
         runs = {}
         for label, pkg in ((la, pa), (lb, pb)):
             sim, built = build(pkg, args.scenario)
@@ -107,7 +111,7 @@ def main(argv=None) -> int:
                 cpu[k] += time.thread_time() - c0
             turn += 1
         print(f"A: {revision.describe(args.rev)}; B: "
-              f"{'A again' if args.aa else revision.describe(revision.TREE)}")
+              f"{'A again' if args.aa else revision.describe(b_source)}")
         print(f"{args.scenario}, {args.duration:g} s simulated each, turns of {args.chunk:g} s:")
         for k, (pkg, sim, built) in runs.items():
             fall = "  FELL" if fell(pkg, built, sim) else ""

@@ -2,20 +2,22 @@
 against the working tree (or against itself, A/A), in alternating turns of
 ticks.
 
-    .venv/bin/python -m benchmarks.ab_controller [--rev HEAD] [--aa] [--stack shipped|paper]
-                                                 [--ticks 1500] [--overshoot 0] [--repeats 1]
+    .venv/bin/python -m benchmarks.ab_controller [--rev HEAD] [--aa | --against REV2]
+                                  [--stack shipped|paper] [--ticks 1500] [--overshoot 0]
+                                  [--repeats 1]
 
 A is the revision --rev (a git revision, or `tree`), exported with its
-models/ as the package `icub_teleop_a` (revision.py: either layout, flat
-or subpackages); B is the working tree's icub_teleop, or with --aa a second
-copy of A (`icub_teleop_b`), so that the ratio shows the tool's own noise.
-Both run in one process: each its own DifferentialIkController (its own
-controller.yaml) in a Simulator on the same reference motion
-(bench_controller.controller_sim), advanced in turns of 10 ticks, the order
-reversed every turn. Prints each one's median tick, the ratio B / A, and
-the largest difference between their commands (0: they compute the same).
-Runs one after the other on this machine fall in phases of different
-speed; only a ratio measured this way says whether a change is faster.
+models/ as the package `icub_teleop_a` (revision.py: either layout, flat or
+subpackages); B is the working tree's icub_teleop (or with --against REV2
+that revision, exported as `icub_teleop_b`), or with --aa a second copy of
+A, so that the ratio shows the tool's own noise. Both run in one process:
+each its own DifferentialIkController (its own controller.yaml) in a
+Simulator on the same reference motion (bench_controller.controller_sim),
+advanced in turns of 10 ticks, the order reversed every turn. Prints each
+one's median tick, the ratio B / A, and the largest difference between their
+commands (0: they compute the same). Runs one after the other on this
+machine fall in phases of different speed; only a ratio measured this way
+says whether a change is faster.
 """
 
 import argparse
@@ -32,6 +34,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rev", default="HEAD", help="A: a git revision, or 'tree'")
     ap.add_argument("--aa", action="store_true", help="B = a second copy of A (the noise)")
+    ap.add_argument("--against", default=None,
+                    help="B: this git revision instead of the working tree")
     ap.add_argument("--stack", choices=["shipped", "paper"], default="shipped")
     ap.add_argument("--ticks", type=int, default=1500)
     ap.add_argument("--overshoot", type=float, default=0.0,
@@ -40,9 +44,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         pa = revision.load(args.rev, "icub_teleop_a", Path(tmp))
-        pb = revision.load(args.rev if args.aa else revision.TREE, "icub_teleop_b", Path(tmp))
+        b_source = args.rev if args.aa else (args.against or revision.TREE)
+        pb = revision.load(b_source, "icub_teleop_b", Path(tmp))
         la = f"A {args.rev}"
-        lb = f"B {args.rev} again" if args.aa else "B working tree"
+        lb = f"B {args.rev} again" if args.aa else (
+            f"B {args.against}" if args.against else "B working tree")
         variants = {}
         for label, pkg in ((la, pa), (lb, pb)):
             cfg = revision.symbol(pkg, "load_controller_config")()
@@ -50,7 +56,7 @@ def main(argv=None) -> int:
                 cfg = replace(cfg, stack=revision.symbol(pkg, "PAPER_STACK"))
             variants[label] = {"cfg": cfg, "package": pkg}
         print(f"A: {revision.describe(args.rev)}; B: "
-              f"{'A again' if args.aa else revision.describe(revision.TREE)}")
+              f"{'A again' if args.aa else revision.describe(b_source)}")
         print(f"{args.stack} stack, {args.ticks} ticks each, overshoot {args.overshoot}:")
         ratios = []
         for i in range(args.repeats):

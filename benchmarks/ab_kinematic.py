@@ -2,23 +2,24 @@
 revision of the package against the working tree (or against itself,
 A/A), in alternating runs over one recording.
 
-    .venv/bin/python -m benchmarks.ab_kinematic [--rev HEAD] [--aa] [--source PATH]
-                                                [--repeats 10]
+    .venv/bin/python -m benchmarks.ab_kinematic [--rev HEAD] [--aa | --against REV2]
+                                 [--source PATH] [--repeats 10]
 
 A is the revision --rev (a git revision, or `tree`), exported with its
 models/ and diagrams/ as the package `icub_teleop_a` (revision.py: either
-layout, flat or subpackages); B is the working tree's icub_teleop, or with
---aa a second copy of A (`icub_teleop_b`), so that the ratio shows the
-tool's own noise. Each retargets the recording with its own fast path
-(retarget_kinematic, what `icub-teleop run replay --kinematic` runs) as
-bench_kinematic measures it: the replay scenario, double support (support
-phases off), one tick per frame at the recording's rate, no lead-in, the
-setup made once and timed apart. The runs alternate A, B, B, A, ... so
-that both see the same machine. Prints each one's frames per wall second
-and per CPU second of the thread (median over the runs; the CPU figure
-moves less with the other jobs on the machine), the ratio B / A of each
-(the median of the ratios of neighbouring runs; above 1: B is faster), and
-the largest difference of their commands (0: they compute the same).
+layout, flat or subpackages); B is the working tree's icub_teleop (or with
+--against REV2 that revision, exported as `icub_teleop_b`), or with --aa a
+second copy of A, so that the ratio shows the tool's own noise. Each
+retargets the recording with its own fast path (retarget_kinematic, what
+`icub-teleop run replay --kinematic` runs) as bench_kinematic measures it:
+the replay scenario, double support (support phases off), one tick per frame
+at the recording's rate, no lead-in, the setup made once and timed apart.
+The runs alternate A, B, B, A, ... so that both see the same machine. Prints
+each one's frames per wall second and per CPU second of the thread (median
+over the runs; the CPU figure moves less with the other jobs on the
+machine), the ratio B / A of each (the median of the ratios of neighbouring
+runs; above 1: B is faster), and the largest difference of their commands
+(0: they compute the same).
 """
 
 import argparse
@@ -67,15 +68,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rev", default="HEAD", help="A: a git revision, or 'tree'")
     ap.add_argument("--aa", action="store_true", help="B = a second copy of A (the noise)")
+    ap.add_argument("--against", default=None,
+                    help="B: this git revision instead of the working tree")
     ap.add_argument("--source", default=str(KICKING) if KICKING.is_file() else "synthetic:squat",
                     help="the recording (default: the real 240 Hz kicking take)")
     ap.add_argument("--repeats", type=int, default=10, help="runs of each")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp, quiet():
         pa = revision.load(args.rev, "icub_teleop_a", Path(tmp))
-        pb = revision.load(args.rev if args.aa else revision.TREE, "icub_teleop_b", Path(tmp))
+        b_source = args.rev if args.aa else (args.against or revision.TREE)
+        pb = revision.load(b_source, "icub_teleop_b", Path(tmp))
         la = f"A {args.rev}"
-        lb = f"B {args.rev} again" if args.aa else "B working tree"
+        lb = f"B {args.rev} again" if args.aa else (
+            f"B {args.against}" if args.against else "B working tree")
         paths = {la: FastPath(pa, args.source), lb: FastPath(pb, args.source)}
         fps = {k: [] for k in paths}
         cpu_fps = {k: [] for k in paths}
@@ -90,7 +95,7 @@ def main(argv=None) -> int:
     qa, qb = first[la], first[lb]
     d = float(np.abs(qa - qb).max()) if qa.shape == qb.shape else float("inf")
     print(f"A: {revision.describe(args.rev)}; B: "
-          f"{'A again' if args.aa else revision.describe(revision.TREE)}")
+          f"{'A again' if args.aa else revision.describe(b_source)}")
     print(f"{args.source}: {paths[la].motion.num_samples} frames at "
           f"{paths[la].motion.rate_hz:g} Hz, {args.repeats} runs each:")
     for k in labels:
