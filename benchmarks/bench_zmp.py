@@ -23,17 +23,15 @@ git revision in this one process.
    solver.
 4. The whole ZmpCorrection.tick (QP + LIPM bookkeeping) per solver [µs].
 5. With --rev: the working tree's ZmpCorrection.tick against REV's (git
-   archive into a temporary package, benchmarks/ab_controller.py's
-   export_revision), in alternating turns of ticks over the references of 1
-   (default config) and 3 (its config): each one's median tick, the ratio,
-   and the largest difference between their states (0: the same outputs,
-   bit for bit).
+   archive into a temporary package, benchmarks/revision.py), in
+   alternating turns of ticks over the references of 1 (default config)
+   and 3 (its config): each one's median tick, the ratio, and the largest
+   difference between their states (0: the same outputs, bit for bit).
 """
 
 import argparse
 import importlib
 import logging
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -48,7 +46,7 @@ from icub_teleop.balance.zmp_qp import SOLVERS, ZmpQp
 from icub_teleop.errors import DegeneratePolygonError
 from icub_teleop.geometry.polygon import convex_hull, rect_corners, shrink
 
-from .ab_controller import export_revision
+from . import revision
 
 T = 0.004
 H_COM = 0.48
@@ -219,8 +217,7 @@ def polish_report(sets: dict[str, list[tuple]], max_edges: int) -> None:
 def _load_revision(rev: str, tmp: Path):
     """(ZmpCorrection, ZmpCorrectorConfig) of git revision `rev`, in the
     flat (zmp.py), the first subpackage (balance/zmp.py) or this layout."""
-    package = export_revision(rev, tmp)
-    sys.path.insert(0, str(tmp))
+    package = revision.load(rev, "icub_teleop_rev", tmp)
     found = {}
     for module in ("balance.correction", "balance.corrector", "balance.zmp", "zmp"):
         try:
