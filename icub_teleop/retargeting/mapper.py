@@ -40,7 +40,11 @@ Output ports (all read the latched state; nothing is recomputed per Eval)
 
 The four references (q_desired, q_desired_rate, p_WCoM_desired, base_ref)
 go through the ReferenceSmoother: between samples q_desired moves on at its
-rate (first-order hold); when no good sample came for the longer of
+rate (first-order hold) and p_WCoM_desired follows a C1 curve through its
+latest samples whose acceleration is theirs (retargeting/com_spline.py: the
+ZMP corrector reads the CoM's acceleration over one tick; a CoM held between
+the samples of a slower source made its ZMP jump by v/k on every tick
+without a new one); when no good sample came for the longer of
 `rate_hold_s` and `hold_after_frames` sample intervals, they hold (q_desired
 coasting to rest while its rate ramps to zero over `rate_decay_s`); when
 good samples return, or after rejected ones, they blend back in over
@@ -112,7 +116,8 @@ class MapperTick:
         live = human_start is None  # a stream: no calibration, its own clock
         self.smoother = ReferenceSmoother(robot.q_lower, robot.q_upper, cfg.rate_decay_s,
                                           cfg.blend_s, math.radians(cfg.checks.max_joint_step_deg),
-                                          clock_compensation=live, v_limit=robot.v_limit)
+                                          clock_compensation=live, v_limit=robot.v_limit,
+                                          com_polygon=self.retargeter.safe_polygon)
 
     @staticmethod
     def for_motion(robot: RobotTargets, motion: Optional[HumanMotion],

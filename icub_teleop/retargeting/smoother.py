@@ -2,7 +2,8 @@
 (`ReferenceSmoother`, run by the mapper every tick).
 
 Tracking: between samples q_desired moves on from the latest target at its
-rate (first-order hold). Interrupted input: when no new good sample came
+rate (first-order hold), the CoM along com_spline's C1 curve through the
+latest samples (their own acceleration, a fixed delay behind). Interrupted input: when no new good sample came
 for the mapper's hold time (the longer of `rate_hold_s` and
 `hold_after_frames` sample intervals of a slow source), the references
 hold: q_desired coasts to rest with its rate ramped smoothly to zero over
@@ -20,7 +21,9 @@ from typing import Optional
 
 import numpy as np
 
+from ..geometry import polygon
 from ..records import fast_replace
+from .com_spline import com_delay, com_on_spline
 from .retargeter import RetargetingOutput
 
 __all__ = ["BLEND", "HOLD", "SMOOTHER_MODE_NAMES", "TRACK", "WAIT", "CommandedReferences",
@@ -85,7 +88,8 @@ class SmootherState:
     the range), CoM com0 and base base0. t_blend, blend_s, progress: start
     [s], nominal length [s] and progress (0 -> 1) of the blend.
     weight: the held trajectory's weight in the last output (1 holding,
-    1 -> 0 blending, 0 tracking).
+    1 -> 0 blending, 0 tracking). com_delay_s: how far the CoM reference
+    runs behind the tick on its samples' curve (com_spline.com_delay) [s].
     """
 
     refs: CommandedReferences
@@ -107,6 +111,7 @@ class SmootherState:
     holds: int = 0
     blends: int = 0
     weight: float = 1.0
+    com_delay_s: float = math.nan
 
     def __deepcopy__(self, memo) -> "SmootherState":
         return self  # immutable (see RetargetingState)
@@ -119,7 +124,11 @@ class ReferenceSmoother:
 
     - Tracking: q_desired moves on from the latest target at its rate
       until the next sample (first-order hold: no staircase between
-      samples, none when samples arrive irregularly).
+      samples, none when samples arrive irregularly). The CoM follows
+      com_spline's curve through the target's latest samples (com_t,
+      com_x), com_delay_s behind the tick (the latest sample's largest
+      age; live, it may shrink by COM_DELAY_SHRINK per second), kept in
+      com_polygon.
     - Interrupted (no good sample for hold_after_s): HOLD. q_desired coasts
       from the last references, its rate ramping to zero over decay_s [s];
       CoM and base hold.
@@ -150,18 +159,22 @@ class ReferenceSmoother:
 
     q_lower, q_upper: (32,) commanded range [rad]; step_rad: the one-sample
     joint jump bound [rad] (SampleChecks.max_joint_step_deg); v_limit: (32,)
-    joint speed limits [rad/s] or None.
+    joint speed limits [rad/s] or None; com_polygon: the polygon the CoM
+    reference stays in (the retargeter's safe polygon) or None.
     """
 
     CLOCK_BASELINE_S = 0.25
     CLOCK_SLEW = 0.005
+    COM_DELAY_SHRINK = 1e-3  # live: the CoM curve's delay may shrink this fast [s/s]
     BLEND_SPEED_FRACTION = 0.9
 
     def __init__(self, q_lower: np.ndarray, q_upper: np.ndarray, decay_s: float,
                  blend_s: float, step_rad: float = math.radians(30.0),
                  clock_compensation: bool = False,
-                 v_limit: Optional[np.ndarray] = None) -> None:
+                 v_limit: Optional[np.ndarray] = None,
+                 com_polygon: Optional[polygon.SupportPolygon] = None) -> None:
         self.q_lower, self.q_upper = np.asarray(q_lower), np.asarray(q_upper)
+        self.com_polygon = com_polygon
         self.decay_s, self.blend_s = float(decay_s), float(blend_s)
         self.step_rad = float(step_rad)
         self.clock_compensation = bool(clock_compensation)
@@ -227,12 +240,28 @@ class ReferenceSmoother:
                 now: float) -> CommandedReferences:
         """The target moved on at its rate (in tick time: times the clock
         ratio) since it was mapped (first-order hold; the tick never sees
-        more than hold_after_s of it)."""
+        more than hold_after_s of it); the CoM on the curve through its
+        latest samples (com_spline)."""
         v = target.q_desired_rate * st.clock_ratio
         q = target.q_desired + v * max(0.0, now - t_target)
         qc = q.clip(self.q_lower, self.q_upper)
-        return CommandedReferences(qc, np.where(qc == q, v, 0.0), target.p_WCoM_desired,
-                                   target.base_ref)
+        return CommandedReferences(qc, np.where(qc == q, v, 0.0),
+                                   self._com(target, now, st.com_delay_s), target.base_ref)
+
+    def _com(self, target: RetargetingOutput, now: float, delay_s: float) -> np.ndarray:
+        """The CoM reference at now [s]: com_spline's curve delay_s behind
+        the tick (SmootherState.com_delay_s), kept in com_polygon (only its
+        continuation past the latest interval can leave it); the latest
+        sample when the target has no samples."""
+        t = target.com_t
+        if t.size != 3 or not math.isfinite(delay_s):
+            return target.p_WCoM_desired
+        u = now - delay_s
+        c = com_on_spline(t, target.com_x, u)
+        if (u > float(t[2]) and self.com_polygon is not None
+                and polygon.signed_distance(self.com_polygon, c) < 0.0):
+            c = polygon.project(self.com_polygon, c)
+        return c
 
     def tick(self, st: SmootherState, now: float, target: RetargetingOutput,
              t_target: float, hold_after_s: float, resumed: bool,
@@ -245,6 +274,12 @@ class ReferenceSmoother:
         instead of being taken at once."""
         if self.clock_compensation:
             st = self._clock(st, now, t_target, frame_t)
+        if target.com_t.size == 3:
+            delay = com_delay(st.com_delay_s, now, target.com_t,
+                              self.COM_DELAY_SHRINK if self.clock_compensation else 0.0,
+                              now - st.t_refs)
+            if delay != st.com_delay_s:
+                st = fast_replace(st, com_delay_s=delay)
         interrupted = now - t_target > hold_after_s
         mode = st.mode
         if mode == WAIT:
