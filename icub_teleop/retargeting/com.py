@@ -14,7 +14,7 @@ to `ComConfig.offset_range` and rebuilt on the robot's foot line (eq. 5).
 The CoM's signed distance from that line along the forward normal (eq. 6)
 is mapped from the human's back/forward range onto the robot's (eq. 7) and
 clamped. The robot's range is where its support polygon (both sole
-rectangles at the start posture, shrunk by `robot_margin_m`) crosses the
+rectangles at the start posture, shrunk by the robot margins) crosses the
 forward normal through the eq. (5) point; the human's comes from the config
 (heel and toes behind/ahead of the ankle for a reference pelvis height,
 scaled by the operator's), minus the measured ankle -> stand-in offset so
@@ -52,7 +52,15 @@ class ComConfig:
       behind / ahead of the ankle [m] (heel; ball of the foot) for a pelvis
       height of human_reference_pelvis_height_m (a 1.75 m person: 0.545 H);
       scaled by the operator's N-pose pelvis height when scale_human_range.
-    robot_margin_m: the robot's support polygon is shrunk by this [m].
+    robot_margin_m, robot_margin_y_m: the robot's support polygon is shrunk
+      by these [m], fore-aft and sideways (world x, y: the polygon minus the
+      box, as the ZMP corrector's margins; robot_margin_y_m < 0 uses
+      robot_margin_m, a disc). The defaults are the ZMP corrector's margins
+      plus its capture margin (ZmpCorrectorConfig: margin_m, margin_y_m,
+      capture_margin_m): a CoM at rest anywhere in the safe polygon has its
+      capture point in the corrector's capture polygon, so the corrector
+      passes the mapped CoM through unchanged; a larger safe polygon only
+      asks for CoMs the corrector never lets the robot reach.
     offset_range: o of eq. (4) is clamped to it (0 = left foot, 1 = right).
     orthogonal_reference: "feet_line": eq. (6)-(7) as in the paper, one
       linear map of [-back_H, forw_H] onto [-back_R, forw_R]; "start": the
@@ -61,7 +69,7 @@ class ComConfig:
       start when the operator's neutral CoM is not where the ranges put it.
     clamp: true keeps the reference inside the robot's safe polygon (o
       clamped to offset_range, o' of eq. 6 to [0, 1], the point projected
-      onto the polygon shrunk by robot_margin_m); false is the paper's
+      onto the polygon shrunk by the robot margins); false is the paper's
       unclamped map: eq. (4)-(7) extrapolate linearly past the ranges' ends
       (the ends themselves unchanged), for ablations.
     """
@@ -70,7 +78,8 @@ class ComConfig:
     human_toe_front_m: float = 0.15
     human_reference_pelvis_height_m: float = 0.954
     scale_human_range: bool = True
-    robot_margin_m: float = 0.04  # as the ZMP corrector's fore-aft margin
+    robot_margin_m: float = 0.045  # fore-aft [m]
+    robot_margin_y_m: float = 0.06  # sideways [m]; < 0: robot_margin_m
     offset_range: list[float] = field(default_factory=lambda: [0.0, 1.0])
     orthogonal_reference: str = "start"  # project default: no jump at the start
     clamp: bool = True
@@ -199,7 +208,8 @@ class ComMap:
 
     robot: targets.RobotTargets (its sole centres, support polygon and start
     CoM); cfg: ComConfig. safe_polygon: the support polygon shrunk by
-    cfg.robot_margin_m, inside which every output lies (with cfg.clamp).
+    cfg.robot_margin_m (fore-aft) and robot_margin_y_m (sideways), inside
+    which every output lies (with cfg.clamp).
     """
 
     def __init__(self, robot, cfg: ComConfig) -> None:
@@ -208,7 +218,9 @@ class ComMap:
         # robot feet line and its safe polygon
         self.p_WL_R, self.p_WR_R = robot.p_WSoles[0, :2], robot.p_WSoles[1, :2]
         self.n_R = forward_normal(self.p_WL_R, self.p_WR_R)
-        self.safe_polygon = polygon.shrink(robot.support, cfg.robot_margin_m)
+        self.safe_polygon = polygon.shrink(
+            robot.support, cfg.robot_margin_m if cfg.robot_margin_y_m < 0
+            else (cfg.robot_margin_m, cfg.robot_margin_y_m))
         self._safe_centroid = polygon.centroid(self.safe_polygon)
 
     def human_range(self, start) -> tuple[float, float]:

@@ -139,6 +139,8 @@ class RetargetingConfig:
             bad("com.human_reference_pelvis_height_m must be > 0")
         if not (math.isfinite(c.robot_margin_m) and c.robot_margin_m >= 0):
             bad("com.robot_margin_m must be >= 0")
+        if not math.isfinite(c.robot_margin_y_m):
+            bad("com.robot_margin_y_m must be finite")
         if len(c.offset_range) != 2 or not c.offset_range[0] < c.offset_range[1]:
             bad("com.offset_range must be [min, max] with min < max")
         if c.orthogonal_reference not in ORTHOGONAL_REFERENCES:
