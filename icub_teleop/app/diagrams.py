@@ -238,7 +238,7 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None, *,
     # every delivered sample, so that each one is checked
     builder.Connect(source.GetOutputPort("human_frames"), mapper.GetInputPort("human_frames"))
     # support phases: mapper -> manager -> corrector, monitor (polygon feet), controller
-    for name in ("contact_mode", "p_WCoM_desired", "q_desired"):
+    for name in ("contact_mode", "p_WCoM_desired", "q_desired", "q_desired_rate", "base_ref"):
         builder.Connect(mapper.GetOutputPort(name), phases.GetInputPort(name))
     builder.Connect(state_port, phases.GetInputPort("plant_state"))
     builder.Connect(monitor.GetOutputPort("com_state"), phases.GetInputPort("com_state"))
@@ -254,9 +254,10 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None, *,
         builder.Connect(phases.GetOutputPort(name), controller.GetInputPort(name))
     builder.Connect(monitor.GetOutputPort("com_state"), zmp.GetInputPort("com_state_measured"))
     builder.Connect(monitor.GetOutputPort("feet_polygon"), zmp.GetInputPort("support_polygon"))
-    builder.Connect(mapper.GetOutputPort("q_desired"), controller.GetInputPort("q_desired"))
-    builder.Connect(mapper.GetOutputPort("q_desired_rate"), controller.GetInputPort("q_desired_rate"))
-    builder.Connect(mapper.GetOutputPort("base_ref"), controller.GetInputPort("base_ref"))
+    # the posture and base references: the mapper's, moderated by the support
+    # phases outside double support (passed through in it)
+    for name in ("q_desired", "q_desired_rate", "base_ref"):
+        builder.Connect(phases.GetOutputPort(name), controller.GetInputPort(name))
     builder.Connect(zmp.GetOutputPort("p_WCoM_corrected"), controller.GetInputPort("p_WCoM_ref"))
     builder.Connect(zmp.GetOutputPort("v_WCoM_corrected"), controller.GetInputPort("v_WCoM_ref"))
     builder.Connect(state_port, controller.GetInputPort("plant_state"))

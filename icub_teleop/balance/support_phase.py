@@ -8,7 +8,10 @@ poses, their normal forces from the contact results, and in SWING the
 retargeted swing-sole target projected onto what the swing leg can reach)
 and steps `SupportPhasePlanner` once; the outputs read the planner's state.
 
-Outputs: p_WCoM_desired (2) [m] for the corrector; support_mode (1) for the
+Outputs: p_WCoM_desired (2) [m] for the corrector; q_desired (32),
+q_desired_rate (32), base_ref (4) for the controller: the mapper's, moderated
+outside DOUBLE (support_planner: the reference moderation), passed through
+unchanged (direct feedthrough) otherwise; support_mode (1) for the
 BalanceMonitor's contact_mode (the feet of the corrector's polygon);
 margin_mode (1) for the corrector (0 double, 1 single-support margins);
 support_stack (1) for the controller (0 double, 1 left, 2 right);
@@ -40,6 +43,7 @@ from .support_planner import (
     LOG_NAMES,
     MAX_LOG_VERTICES,
     NUM_OFFSETS,
+    NUM_REFERENCES,
     RIGHT_SUPPORT,
     Phase,
     PlannerInputs,
@@ -107,6 +111,21 @@ class SupportPhaseConfig:
       between the sole centres), at least touch_force_n once it touched.
     release_s: in DOUBLE every offset is released with this time constant.
     warn_delay_s: a lift waiting longer than this is logged as a warning.
+    moderate: outside DOUBLE (and until they are met again) the references
+      of the controller's posture and base tasks are moderated (the
+      planner's module docstring); false passes them through.
+    moderation_bandwidth_hz: the moderation's tracking bandwidth [Hz].
+    base_height_max_m, base_tilt_max_deg: outside DOUBLE the base height at
+      most this above the robot's start [m], its roll and pitch within this
+      of the start's [deg].
+    base_height_speed_mps, base_height_accel_mps2, base_rotation_speed_rps,
+      base_rotation_accel_rps2, torso_speed_rps, torso_accel_rps2,
+      limb_speed_rps, limb_accel_rps2: the moderation's speed and
+      acceleration limits: the base height [m/s, m/s^2], the base roll,
+      pitch and yaw, the torso's joints, the arms', the head's and the legs'
+      [rad/s, rad/s^2].
+    moderation_release_s: back in DOUBLE the moderated references blend
+      into the live ones over this [s] (quintic weight), then pass through.
     """
 
     enabled: bool = True
@@ -145,6 +164,19 @@ class SupportPhaseConfig:
     touch_force_n: float = 20.0
     release_s: float = 1.0
     warn_delay_s: float = 1.0
+    moderate: bool = True
+    moderation_bandwidth_hz: float = 1.5
+    base_height_max_m: float = 0.0
+    base_tilt_max_deg: float = 5.0
+    base_height_speed_mps: float = 0.05
+    base_height_accel_mps2: float = 0.3
+    base_rotation_speed_rps: float = 0.2
+    base_rotation_accel_rps2: float = 0.5
+    torso_speed_rps: float = 0.3
+    torso_accel_rps2: float = 1.0
+    limb_speed_rps: float = 1.0
+    limb_accel_rps2: float = 4.0
+    moderation_release_s: float = 0.5
 
     def validate(self) -> None:
         """Raise BalanceConfigError naming the first bad field."""
@@ -152,14 +184,20 @@ class SupportPhaseConfig:
             return BalanceConfigError(f"SupportPhaseConfig.{name}: {why}")
         positive = ("period_s", "shift_zmp_excursion_m", "min_transfer_s", "settle_speed_mps",
                     "swing_bandwidth_hz", "swing_speed_mps", "swing_rotation_speed_rps",
-                    "landing_speed_mps", "sag_filter_s", "force_speed_mps", "release_s")
+                    "landing_speed_mps", "sag_filter_s", "force_speed_mps", "release_s",
+                    "moderation_bandwidth_hz", "base_height_speed_mps", "base_height_accel_mps2",
+                    "base_rotation_speed_rps", "base_rotation_accel_rps2", "torso_speed_rps",
+                    "torso_accel_rps2", "limb_speed_rps", "limb_accel_rps2")
         for name in positive:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise bad(name, f"must be finite and > 0, got {v}")
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if f.type is float and f.name not in positive and not (math.isfinite(v) and v >= 0):
+            if f.name == "base_height_max_m":
+                if not math.isfinite(v):
+                    raise bad(f.name, f"must be finite, got {v}")
+            elif f.type is float and f.name not in positive and not (math.isfinite(v) and v >= 0):
                 raise bad(f.name, f"must be finite and >= 0, got {v}")
         if not self.max_lift_m >= self.clearance_m:
             raise bad("max_lift_m", f"must be >= clearance_m, got {self.max_lift_m}")
@@ -170,8 +208,8 @@ class SupportPhaseConfig:
 class SupportPhaseManager(LeafSystem):
     """See the module docstring.
 
-    Inputs: contact_mode (1), p_WCoM_desired (2), q_desired (32) from the
-    mapper; plant_state (nq + nv); com_state (6) and contact_mask (8) from
+    Inputs: contact_mode (1), p_WCoM_desired (2), q_desired (32),
+    q_desired_rate (32), base_ref (4) from the mapper; plant_state (nq + nv); com_state (6) and contact_mask (8) from
     the BalanceMonitor; p_WCoM_corrected (2), v_WCoM_corrected (2) from the
     ZmpCorrector; contact_results (abstract, optional: the soles' normal
     forces for the foot force control; unconnected, e.g. in kinematic mode,
@@ -192,8 +230,9 @@ class SupportPhaseManager(LeafSystem):
         super().__init__()
         self.set_name("support_phase_manager")
         self.config = cfg = config or SupportPhaseConfig()
+        v_max, a_max = self.moderation_limits(cfg, icub)
         self.planner = P = SupportPhasePlanner(cfg, zmp or ZmpCorrectorConfig(), icub.p_SC,
-                                               single_support_available)
+                                               single_support_available, v_max, a_max)
         if cfg.enabled and not single_support_available:
             _log.warning("support phase manager: the controller has no single-support "
                          "stacks; the robot stays in double support")
@@ -211,6 +250,8 @@ class SupportPhaseManager(LeafSystem):
         self._mode = self.DeclareVectorInputPort("contact_mode", 1)
         self._desired = self.DeclareVectorInputPort("p_WCoM_desired", 2)
         self._q_desired = self.DeclareVectorInputPort("q_desired", 32)
+        self._q_desired_rate = self.DeclareVectorInputPort("q_desired_rate", 32)
+        self._base_ref = self.DeclareVectorInputPort("base_ref", 4)
         self._state = self.DeclareVectorInputPort("plant_state", nx)
         self._com = self.DeclareVectorInputPort("com_state", 6)
         self._mask = self.DeclareVectorInputPort("contact_mask", 8)
@@ -237,6 +278,14 @@ class SupportPhaseManager(LeafSystem):
         )
         for name, n, f in outputs:
             self.DeclareVectorOutputPort(name, n, self._reader(f), prerequisites_of_calc=ticket)
+        # the controller's references: the mapper's, moderated outside DOUBLE
+        moderated = {self.abstract_state_ticket(self._s)}
+        for name, port, sl in (("q_desired", self._q_desired, slice(0, 32)),
+                               ("q_desired_rate", self._q_desired_rate, slice(0, 32)),
+                               ("base_ref", self._base_ref, slice(32, NUM_REFERENCES))):
+            self.DeclareVectorOutputPort(
+                name, sl.stop - sl.start, self._moderated(port, sl, name == "q_desired_rate"),
+                prerequisites_of_calc=moderated | {port.ticket()})
         self.DeclareVectorOutputPort(
             "support_phase", len(LOG_NAMES), self._reader(P.log_vector),
             prerequisites_of_calc={self.abstract_state_ticket(self._s), self.time_ticket()})
@@ -256,6 +305,31 @@ class SupportPhaseManager(LeafSystem):
         if last is None or last[0] is not s:
             last = self._last_offsets = (s, self.planner.feet_offset(s))
         return last[1]
+
+    @staticmethod
+    def moderation_limits(cfg: SupportPhaseConfig, icub: IcubModel
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """(v_max, a_max) (NUM_REFERENCES,) of the reference moderation: the
+        torso's joints, the other joints (limbs, head), the base height and
+        its three angles."""
+        v = np.full(NUM_REFERENCES, cfg.limb_speed_rps)
+        a = np.full(NUM_REFERENCES, cfg.limb_accel_rps2)
+        torso = icub.group_indices("torso")
+        v[torso], a[torso] = cfg.torso_speed_rps, cfg.torso_accel_rps2
+        v[32], a[32] = cfg.base_height_speed_mps, cfg.base_height_accel_mps2
+        v[33:], a[33:] = cfg.base_rotation_speed_rps, cfg.base_rotation_accel_rps2
+        return v, a
+
+    def _moderated(self, port, sl: slice, rate: bool):
+        """An output: the port's value, or while the state moderates, its
+        moderated reference (rate: the moderated rate)."""
+        def calc(context: Context, out: BasicVector) -> None:
+            s = self.state(context)
+            if s.moderating:
+                out.SetFromVector((s.ref_rate if rate else s.ref)[sl])
+            else:
+                out.SetFromVector(port.Eval(context))
+        return calc
 
     def _reader(self, f):
         def calc(context: Context, out: BasicVector) -> None:
@@ -386,10 +460,17 @@ class SupportPhaseManager(LeafSystem):
             target = self.reachable(q_base, s.stance, target, s.R_anchor[k], s.p_anchor[k])
         else:
             self._q_sw = None
+        refs = rates = None
+        if self.config.moderate and self._q_desired.HasValue(context) \
+                and self._base_ref.HasValue(context):
+            refs = np.concatenate([self._q_desired.Eval(context), self._base_ref.Eval(context)])
+            rates = np.zeros(NUM_REFERENCES)
+            if self._q_desired_rate.HasValue(context):
+                rates[:32] = self._q_desired_rate.Eval(context)
         u = PlannerInputs(
             t=context.get_time(), mode=int(round(mode)) if np.isfinite(mode) else -1,
             p_WCoM_desired=d, com_measured=com, p_ref=p_ref, v_ref=v_ref, X_soles=tuple(X),
             contact_mask=get(self._mask, np.ones(8)), swing_target=target,
-            foot_force=self._foot_forces(context))
+            foot_force=self._foot_forces(context), references=refs, reference_rates=rates)
         state.get_mutable_abstract_state(self._s).set_value(self.planner.step(s, u))
 

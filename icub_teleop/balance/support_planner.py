@@ -72,6 +72,25 @@ of the weight the CoM reference puts on it, so it unloads before the lift
 and takes the weight back gently after the touchdown. In DOUBLE every
 offset is released with `release_s`.
 
+Reference moderation: on one foot the robot cannot follow the operator's
+whole body as fast as on two. From SHIFT until the robot is back in DOUBLE
+the references the controller tracks besides the CoM and the feet (the
+mapper's q_desired with its rate, and base_ref) pass through a critically
+damped second-order filter with the reference's rate fed forward and
+per-joint speed and acceleration limits (`moderate_step`), the base height
+held at most `base_height_max_m` above the robot's start and its roll and
+pitch within `base_tilt_max_deg` of the start's. The reaction of an
+accelerated body on the stance foot moves the CoP by its angular momentum
+rate over m g (a torso pitched at 1 rad/s^2 moves it by several mm, an arm
+at 4 rad/s^2 by ~2 mm), the stance sole is 5.4 cm wide, and a base that
+rises or rolls past the start stretches the stance knee to its limit (a
+straight, singular leg). Back in DOUBLE the filter runs on while its
+output blends into the live references over `moderation_release_s`
+(quintic weight: position and rate continuous), then they pass through
+unchanged. `references` (36: q_desired, then base_ref) and its rate are
+PlannerInputs; PlannerState.ref, ref_rate the references sent while
+`moderating` (ref_filter, ref_filter_rate the filter's).
+
 Units: m, s, rad, N; world frame; sole poses as (R (3, 3), p (3,)).
 """
 
@@ -96,13 +115,15 @@ __all__ = [
     "DOUBLE_SUPPORT", "LEFT_SUPPORT", "LOG", "LOG_NAMES", "MAX_LOG_VERTICES", "NUM_OFFSETS",
     "PHASE_NAMES", "RIGHT_SUPPORT", "Phase", "PlannerInputs", "PlannerState",
     "SupportPhasePlanner", "clamp_swing_offset", "double_support_com", "minimum_jerk",
-    "rotation_exp", "sole_centre", "stance_com_target", "third_order_step",
-    "transfer_duration", "zmp_polygon_vertices",
+    "moderate_step", "rotation_exp", "sole_centre", "stance_com_target", "third_order_step",
+    "transfer_duration", "zmp_polygon_vertices", "NUM_REFERENCES",
 ]
 
 GRAVITY = 9.81
 DOUBLE_SUPPORT, LEFT_SUPPORT, RIGHT_SUPPORT = 0, 1, 2
 NUM_OFFSETS = 12  # feet_offset: per sole dx, dy, dz [m], rx, ry, rz [rad]
+NUM_REFERENCES = 36  # moderated references: q_desired (32) [rad], base_ref (4) [m, rad]
+BASE_HEIGHT, BASE_ROLL, BASE_PITCH = 32, 33, 34  # their rows in the references
 
 
 class Phase(enum.IntEnum):
@@ -161,6 +182,18 @@ def third_order_step(x: np.ndarray, v: np.ndarray, a: np.ndarray, target: np.nda
     v_new = np.where(over, np.sign(v_new) * 1.02 * v_max, v_new)
     a = np.where(over, 0.0, a)
     return x + v_new * dt, v_new, a
+
+
+def moderate_step(y: np.ndarray, yd: np.ndarray, r: np.ndarray, rd: np.ndarray,
+                  omega: float, v_max: np.ndarray, a_max: np.ndarray, dt: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """One step (per component) of the reference moderation: a critically
+    damped tracker of r with its rate rd fed forward, a = w^2 (r - y) +
+    2 w (rd - yd) saturated at a_max, the speed at v_max (semi-implicit
+    Euler). Follows a ramp without lag; a step of r starts at a_max."""
+    a = np.clip(omega * omega * (r - y) + 2.0 * omega * (rd - yd), -a_max, a_max)
+    yd_new = np.clip(yd + a * dt, -v_max, v_max)
+    return y + yd_new * dt, yd_new
 
 
 def sole_centre(X: tuple[np.ndarray, np.ndarray], p_SC: np.ndarray) -> np.ndarray:
@@ -266,6 +299,15 @@ class PlannerState:
     swing_tilt: float = 0.0
     com_margin: float = math.nan
     zmp_polygon: Optional[SupportPolygon] = None  # the corrector's ZMP polygon (for logs)
+    # reference moderation (module docstring): the moderated references and rates
+    moderating: bool = False
+    ref: np.ndarray = _zeros(NUM_REFERENCES)
+    ref_rate: np.ndarray = _zeros(NUM_REFERENCES)
+    ref_filter: np.ndarray = _zeros(NUM_REFERENCES)
+    ref_filter_rate: np.ndarray = _zeros(NUM_REFERENCES)
+    ref_release_from: float = math.inf  # DOUBLE: when the blend back to the live ones began
+    base_start: np.ndarray = dataclasses.field(  # the base reference at the start
+        default_factory=lambda: np.full(4, np.nan))
     # counters
     lifts: int = 0
     landings: int = 0
@@ -326,6 +368,10 @@ class PlannerInputs:
     swing_target: np.ndarray = _zeros(6)  # retargeted swing-sole offset (SWING)
     foot_force: np.ndarray = dataclasses.field(  # (2,) soles' normal forces [N]; NaN unknown
         default_factory=lambda: np.full(2, np.nan))
+    # (NUM_REFERENCES,) the mapper's q_desired then base_ref, and their rates
+    # (the base's 0); None: nothing to moderate
+    references: Optional[np.ndarray] = None
+    reference_rates: Optional[np.ndarray] = None
 
 
 class SupportPhasePlanner:
@@ -334,10 +380,15 @@ class SupportPhasePlanner:
     (:mod:`.support_phase`; validated here); zmp: the corrector's
     ZmpCorrectorConfig (its margins); p_SC (4, 3): sole corners in the sole
     frame [m]; single_support_available: the controller has both
-    single-support stacks (else every request is refused)."""
+    single-support stacks (else every request is refused); v_max, a_max
+    (NUM_REFERENCES,): the moderation's speed and acceleration limits per
+    reference [rad/s, rad/s^2; m/s, m/s^2] (None: from the config's limb
+    values for every joint, its base values for the base)."""
 
     def __init__(self, config, zmp, p_SC: np.ndarray,
-                 single_support_available: bool = True) -> None:
+                 single_support_available: bool = True,
+                 v_max: Optional[np.ndarray] = None,
+                 a_max: Optional[np.ndarray] = None) -> None:
         config.validate()
         self.config = config
         self.p_SC = np.asarray(p_SC, float)
@@ -348,6 +399,15 @@ class SupportPhasePlanner:
         self.can_lift = bool(config.enabled and single_support_available)
         c = config
         self._v_max = np.array([c.swing_speed_mps] * 3 + [c.swing_rotation_speed_rps] * 3)
+        base_v = [c.base_height_speed_mps] + [c.base_rotation_speed_rps] * 3
+        base_a = [c.base_height_accel_mps2] + [c.base_rotation_accel_rps2] * 3
+        self.ref_v_max = (np.asarray(v_max, float) if v_max is not None
+                          else np.array([c.limb_speed_rps] * 32 + base_v))
+        self.ref_a_max = (np.asarray(a_max, float) if a_max is not None
+                          else np.array([c.limb_accel_rps2] * 32 + base_a))
+        if self.ref_v_max.shape != (NUM_REFERENCES,) or self.ref_a_max.shape != (NUM_REFERENCES,):
+            raise ValueError(f"v_max and a_max need {NUM_REFERENCES} entries")
+        self._ref_omega = 2.0 * math.pi * c.moderation_bandwidth_hz
 
     # -- geometry
     def sole_polygon(self, X) -> SupportPolygon:
@@ -388,12 +448,16 @@ class SupportPhasePlanner:
                 s, initialized=True, p_out=p0.copy(), p_from=p0.copy(), since=t,
                 candidate_since=t, R_anchor=tuple(np.array(X[0]) for X in u.X_soles),
                 p_anchor=tuple(np.array(X[1]) for X in u.X_soles),
-                z_anchor=np.array([X[1][2] for X in u.X_soles]))
+                z_anchor=np.array([X[1][2] for X in u.X_soles]),
+                base_start=(np.array(u.references[32:], float) if u.references is not None
+                            else np.full(4, np.nan)))
         s = self._filter_request(s, u)
         soles = _SolePolygons(self, u.X_soles)
         s = self._transitions(s, u, soles)
         p_out = self._com_reference(s, u, soles)
         s = self._feet(s, u)
+        if u.references is not None and (s.moderating or s.phase != Phase.DOUBLE):
+            s = self._moderate(s, u)
         plan = self.zmp_polygon(s, u, soles)
         margin = (float(polygon.signed_distance(plan, np.asarray(u.com_measured[:2])))
                   if plan is not None else math.nan)
@@ -629,6 +693,58 @@ class SupportPhasePlanner:
             dz_target=dz_target, leg_lift=float(u.swing_target[2]), force_target=f_target,
             swing_force=float(u.foot_force[sw]) if sw >= 0 else math.nan,
             swing_height=swing_height, swing_tilt=swing_tilt)
+
+    def moderated_target(self, s: PlannerState, r: np.ndarray) -> np.ndarray:
+        """The references (NUM_REFERENCES,) the moderation tracks: r, outside
+        DOUBLE with the base height at most base_height_max_m above the
+        start and roll, pitch within base_tilt_max_deg of the start's."""
+        if s.phase == Phase.DOUBLE or not np.isfinite(s.base_start).all():
+            return r
+        cfg = self.config
+        r = np.array(r, float)
+        h0, roll0, pitch0 = s.base_start[0], s.base_start[1], s.base_start[2]
+        r[BASE_HEIGHT] = min(r[BASE_HEIGHT], h0 + cfg.base_height_max_m)
+        tilt = math.radians(cfg.base_tilt_max_deg)
+        r[BASE_ROLL] = min(max(r[BASE_ROLL], roll0 - tilt), roll0 + tilt)
+        r[BASE_PITCH] = min(max(r[BASE_PITCH], pitch0 - tilt), pitch0 + tilt)
+        return r
+
+    def _moderate(self, s: PlannerState, u: PlannerInputs) -> PlannerState:
+        """The reference moderation's tick (module docstring): from the live
+        references (their rate predicted one tick on: the controller reads
+        them a tick later) when it starts; in DOUBLE blended back into the
+        live ones over moderation_release_s."""
+        cfg, dt, t = self.config, self.config.period_s, u.t
+        r = np.asarray(u.references, float)
+        rd = (np.asarray(u.reference_rates, float) if u.reference_rates is not None
+              else np.zeros(NUM_REFERENCES))
+        if not (np.isfinite(r).all() and np.isfinite(rd).all()):
+            return s  # hold (the mapper holds its references too)
+        ahead, ahead_rate = r + rd * dt, rd
+        if not s.moderating:
+            return fast_replace(s, moderating=True, ref=ahead.copy(), ref_rate=rd.copy(),
+                                ref_filter=ahead.copy(), ref_filter_rate=rd.copy(),
+                                ref_release_from=math.inf)
+        y0, yd0 = s.ref_filter, s.ref_filter_rate
+        if s.phase != Phase.DOUBLE and math.isfinite(s.ref_release_from):
+            y0, yd0 = s.ref, s.ref_rate  # off again while blending back: from what is sent
+        y, yd = moderate_step(y0, yd0, self.moderated_target(s, r), rd,
+                              self._ref_omega, self.ref_v_max, self.ref_a_max, dt)
+        if s.phase != Phase.DOUBLE:
+            return fast_replace(s, ref=y, ref_rate=yd, ref_filter=y, ref_filter_rate=yd,
+                                ref_release_from=math.inf)
+        t0 = s.ref_release_from if math.isfinite(s.ref_release_from) else t
+        T = cfg.moderation_release_s
+        tau = (t + dt - t0) / T if T > 0 else 1.0  # as read a tick later
+        if tau >= 1.0:
+            return fast_replace(s, moderating=False, ref=ahead.copy(), ref_rate=rd.copy(),
+                                ref_release_from=math.inf)
+        w = 1.0 - minimum_jerk(tau)
+        dw = -30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / T  # d(minimum_jerk)/dt, negated
+        out = w * y + (1.0 - w) * ahead
+        out_rate = w * yd + (1.0 - w) * ahead_rate + dw * (y - ahead)
+        return fast_replace(s, ref=out, ref_rate=out_rate, ref_filter=y, ref_filter_rate=yd,
+                            ref_release_from=t0)
 
     def zmp_polygon(self, s: PlannerState, u: PlannerInputs,
                     soles: Optional[_SolePolygons] = None) -> Optional[SupportPolygon]:
