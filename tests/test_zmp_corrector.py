@@ -47,7 +47,7 @@ def test_ports():
     sizes = {z.get_output_port(i).get_name(): z.get_output_port(i).size()
              for i in range(z.num_output_ports())}
     assert sizes == {"p_WCoM_corrected": 2, "v_WCoM_corrected": 2, "p_WZmp": 2, "status": 4,
-                     "diagnostics": 4}
+                     "diagnostics": 4, "p_WCoM_command": 2, "v_WCoM_command": 2}
     # outputs read state only: no direct feedthrough from any input
     assert not any(z.HasDirectFeedthrough(i, j) for i in range(3)
                    for j in range(z.num_output_ports()))

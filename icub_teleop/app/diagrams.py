@@ -258,8 +258,8 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None, *,
     # phases outside double support (passed through in it)
     for name in ("q_desired", "q_desired_rate", "base_ref"):
         builder.Connect(phases.GetOutputPort(name), controller.GetInputPort(name))
-    builder.Connect(zmp.GetOutputPort("p_WCoM_corrected"), controller.GetInputPort("p_WCoM_ref"))
-    builder.Connect(zmp.GetOutputPort("v_WCoM_corrected"), controller.GetInputPort("v_WCoM_ref"))
+    builder.Connect(zmp.GetOutputPort("p_WCoM_command"), controller.GetInputPort("p_WCoM_ref"))
+    builder.Connect(zmp.GetOutputPort("v_WCoM_command"), controller.GetInputPort("v_WCoM_ref"))
     builder.Connect(state_port, controller.GetInputPort("plant_state"))
 
     # ---- loggers

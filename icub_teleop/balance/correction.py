@@ -58,8 +58,24 @@ Formulation choices (the config's switches):
   desired CoM after a correction (eq. 13 alone only tracks velocity and
   keeps any offset forever).
 * Reference source. ``reference`` (default): c, v are the corrector's own
-  integrated reference; ``measured``: the robot's measured CoM state, as the
-  paper (see :mod:`.corrector` for the trade-off).
+  integrated reference; ``measured_velocity``: v is the robot's measured
+  CoM velocity, c the reference's position (eq. 13 as the paper writes it:
+  "the last CoM velocity ... measured from the robot"); ``measured``: both
+  from the robot (see :mod:`.corrector` for the trade-offs).
+
+* Measured CoM feedback (single support). The controller integrates its
+  own model, and the robot on one leg sags under the PD actuators: its CoM
+  settles several millimetres from where the model puts it (further out
+  over the stance sole), so the CoP of a reference planned on the sole's
+  centre line runs towards its edge. With the single-support margins (the
+  `single_support` argument) the command sent to the controller is the
+  reference plus an offset δ that integrates the measured CoM's error,
+  δ̇ = −K (c_measured − c_reference) (`com_feedback_gain_per_s`, |δ| at
+  most `com_feedback_max_m` per axis); with the double-support margins δ
+  decays to zero with `com_feedback_release_s`. The reference itself (its
+  LIPM, the QP) is not changed: the offset only moves the robot's CoM onto
+  it, slowly (a quasi-static sag, not the dynamics: K well below the CoM
+  task's gain). State p_offset, v_offset; `CorrectorState.command()`.
 
 The tick holds the last safe reference (never outputs garbage) on
 non-finite input, a degenerate polygon or a failed solve, and counts it in
@@ -88,7 +104,8 @@ class ReferenceSource(str, enum.Enum):
     """Where v and c of eq. (13) come from each tick."""
 
     REFERENCE = "reference"  # the corrector's own integrated reference
-    MEASURED = "measured"  # the robot's measured CoM state (the paper's)
+    MEASURED_VELOCITY = "measured_velocity"  # the robot's velocity, the reference's position
+    MEASURED = "measured"  # the robot's measured CoM position and velocity
 
 
 class RegularisationTarget(str, enum.Enum):
@@ -116,8 +133,15 @@ class CorrectorState:
     capture_constraint_active: bool = False
     tick_count: int = 0
     capture_reset_count: int = 0
+    p_offset: np.ndarray = field(default_factory=lambda: np.zeros(2))  # measured CoM feedback
+    v_offset: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
-    SIZE = 17
+    SIZE = 21
+
+    def command(self) -> tuple[np.ndarray, np.ndarray]:
+        """(p, v): the CoM command for the controller, the corrected
+        reference plus the measured CoM feedback's offset [m, m/s]."""
+        return self.p_WCoM + self.p_offset, self.v_WCoM + self.v_offset
 
     def to_vector(self) -> np.ndarray:
         """(SIZE,) the state as the LeafSystem's discrete state (from_vector's layout)."""
@@ -126,7 +150,8 @@ class CorrectorState:
             (float(self.initialized), float(self.constraint_active), float(self.solve_ok),
              float(self.fallback_count), float(self.solve_time_ms),
              float(self.zmp_constraint_active), float(self.capture_constraint_active),
-             float(self.tick_count), float(self.capture_reset_count))))
+             float(self.tick_count), float(self.capture_reset_count)),
+            self.p_offset, self.v_offset))
 
     @classmethod
     def from_vector(cls, x: np.ndarray) -> "CorrectorState":
@@ -136,7 +161,8 @@ class CorrectorState:
                    initialized=bool(x[8]), constraint_active=bool(x[9]), solve_ok=bool(x[10]),
                    fallback_count=int(x[11]), solve_time_ms=float(x[12]),
                    zmp_constraint_active=bool(x[13]), capture_constraint_active=bool(x[14]),
-                   tick_count=int(x[15]), capture_reset_count=int(x[16]))
+                   tick_count=int(x[15]), capture_reset_count=int(x[16]),
+                   p_offset=x[17:19].copy(), v_offset=x[19:21].copy())
 
 
 class ZmpCorrection:
@@ -239,7 +265,8 @@ class ZmpCorrection:
                               constraint_active=False, solve_ok=False,
                               fallback_count=s.fallback_count + 1, solve_time_ms=0.0,
                               tick_count=s.tick_count + 1,
-                              capture_reset_count=s.capture_reset_count)
+                              capture_reset_count=s.capture_reset_count,
+                              p_offset=s.p_offset.copy())
 
     # -- the tick ---------------------------------------------------------
     def tick(self, state: CorrectorState, p_WCoM_desired: np.ndarray,
@@ -282,6 +309,10 @@ class ZmpCorrection:
             if not np.isfinite(m[[0, 1, 3, 4]]).all():
                 return self._hold(s, f"non-finite measured CoM state {m}")
             c, v = m[0:2].copy(), m[3:5].copy()
+        elif self._source is ReferenceSource.MEASURED_VELOCITY:
+            if not np.isfinite(m[[3, 4]]).all():
+                return self._hold(s, f"non-finite measured CoM velocity {m[3:5]}")
+            c, v = s.p_WCoM, m[3:5].copy()
         else:
             c, v = s.p_WCoM, s.v_WCoM
         if polygon is None:
@@ -335,10 +366,35 @@ class ZmpCorrection:
         if not (np.isfinite(c_next).all() and np.isfinite(v_next).all()):
             return self._hold(s, "non-finite corrected CoM")
         self.last_error = ""
+        p_off, v_off = self._feedback(s, m, single_support)
         return CorrectorState(p_WCoM=c_next, v_WCoM=v_next, p_WCoM_desired_prev=d.copy(),
                               p_WZmp=p.copy(), initialized=True,
                               constraint_active=sol.constraint_active, solve_ok=True,
                               fallback_count=s.fallback_count, solve_time_ms=dt_ms,
                               zmp_constraint_active=sol.zmp_active,
                               capture_constraint_active=sol.capture_active,
-                              tick_count=s.tick_count + 1, capture_reset_count=resets)
+                              tick_count=s.tick_count + 1, capture_reset_count=resets,
+                              p_offset=p_off, v_offset=v_off)
+
+    def _feedback(self, s: CorrectorState, m: np.ndarray, single_support: bool
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """The measured CoM feedback's offset after this tick, and its rate
+        (module docstring): integrating the measured CoM's error against
+        the reference the robot was sent (s) in single support, decaying
+        otherwise."""
+        cfg = self.config
+        T = cfg.period_s
+        off = s.p_offset
+        if single_support and cfg.com_feedback_gain_per_s > 0.0:
+            e = m[0:2] - s.p_WCoM
+            if not np.isfinite(e).all():
+                return off.copy(), np.zeros(2)
+            new = np.clip(off - cfg.com_feedback_gain_per_s * T * e,
+                          -cfg.com_feedback_max_m, cfg.com_feedback_max_m)
+        elif off[0] != 0.0 or off[1] != 0.0:
+            new = off * max(0.0, 1.0 - T / cfg.com_feedback_release_s)
+            if float(np.max(np.abs(new))) < 1e-9:
+                new = np.zeros(2)
+        else:
+            return off, s.v_offset if (s.v_offset == 0.0).all() else np.zeros(2)
+        return new, (new - off) / T

@@ -17,13 +17,29 @@ the CoM of eq. (13) come from:
   and the reference cannot drift away from the desired CoM because of the
   robot's tracking error. The measured CoM height still sets h every tick,
   as in the paper.
-* ``measured``: the robot's measured CoM position and velocity, as in the
-  paper ("the last CoM velocity ... measured from the robot"). It corrects
+* ``measured_velocity``: eq. (13) as the paper writes it, the robot's
+  measured CoM velocity as v^{t−1} (and h), the reference's own position
+  as p_CoM. The QP's unconstrained minimiser still gives v⁺ = v_des, but
+  the ZMP it needs to take the measured velocity to the desired one in one
+  tick lies (v_des − v)/k from the CoM (1/k = h/(g T) ≈ 12 m per m/s): a
+  robot a few mm/s off its reference saturates the QP, and then the
+  reference's velocity is re-based on the robot's, which the controller
+  feeds forward and the robot follows: a loop of gain one around a robot
+  that lags its references. With the PD-driven simulated iCub and the
+  open-loop controller it diverges (the robot falls on the real takes:
+  benchmarks/eval_balance.py).
+* ``measured``: the robot's measured CoM position and velocity. It corrects
   against what the robot actually does, at the price of the properties above
   (the output is then measured + T v, never the input itself). With the
-  PD-driven simulated iCub it is unstable: each tick re-bases the reference
-  on the lagging robot, one tick ahead of it, so a small settling transient
-  is never braked and the CoM walks off the feet.
+  PD-driven simulated iCub it does not hold the ZMP: each tick re-bases the
+  reference on the lagging robot, one tick ahead of it, so a settling
+  transient is never braked; the constraint binds on every tick and the
+  CoP reaches the sole's edge.
+
+What the measured state is good for here is the robot's quasi-static sag
+on one leg, not the LIPM's state: the single-support CoM feedback of
+:mod:`.correction` (`com_feedback_gain_per_s`) moves the robot's measured
+CoM onto the reference slowly, without re-basing the reference.
 
 Before the first tick an initialization event puts the reference at rest on
 the desired CoM (or the measured one if the desired is not finite yet:
@@ -63,7 +79,8 @@ class ZmpCorrectorConfig:
     regularisation_weights: diag of W on (p − p_reg) [1/m²], (x, y); the
       original's 1:2 ratio, small against k² R ≈ 6e-3 (T = 4 ms, h = 0.5 m).
     regularisation_target: "desired_zmp" | "polygon_centre".
-    reference_source: "reference" | "measured" (module docstring).
+    reference_source: "reference" | "measured_velocity" | "measured"
+      (module docstring).
     margin_m: safety margin the support polygon is shrunk by [m] (the ZMP
       polygon), fore-aft. The real CoP runs past the LIPM ZMP of the
       reference (pelvis and trunk angular momentum, vertical CoM
@@ -97,6 +114,11 @@ class ZmpCorrectorConfig:
       with Clarabel as its fallback, or "clarabel" alone); solver_options:
       that solver's settings.
     max_polygon_edges: rows reserved in the program for the polygon.
+    com_feedback_gain_per_s, com_feedback_max_m, com_feedback_release_s: the
+      measured CoM feedback of single support (:mod:`.correction`): the
+      integral gain [1/s] of the offset added to the command, its bound per
+      axis [m], and its decay time constant in double support [s]; a gain
+      of 0 turns it off.
     """
 
     enabled: bool = True
@@ -118,6 +140,9 @@ class ZmpCorrectorConfig:
     solver: str = "daqp"
     solver_options: dict[str, Union[int, float, str]] = field(default_factory=dict)
     max_polygon_edges: int = 16
+    com_feedback_gain_per_s: float = 0.0
+    com_feedback_max_m: float = 0.01
+    com_feedback_release_s: float = 1.0
 
     def validate(self) -> None:
         """Raises BalanceConfigError naming the first bad field."""
@@ -156,6 +181,13 @@ class ZmpCorrectorConfig:
             raise bad("position_gain_per_s", f"must be finite and >= 0, got {self.position_gain_per_s}")
         if self.solver not in SOLVERS:
             raise bad("solver", f"{self.solver!r} not in {list(SOLVERS)}")
+        for name in ("com_feedback_gain_per_s", "com_feedback_max_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise bad(name, f"must be finite and >= 0, got {v}")
+        if not (math.isfinite(self.com_feedback_release_s) and self.com_feedback_release_s > 0):
+            raise bad("com_feedback_release_s", f"must be finite and > 0, got "
+                      f"{self.com_feedback_release_s}")
         if int(self.max_polygon_edges) < 3:
             raise bad("max_polygon_edges", f"must be >= 3, got {self.max_polygon_edges}")
 
@@ -180,7 +212,11 @@ class ZmpCorrector(LeafSystem):
       margin_mode (1, optional): 0 (or unconnected) shrinks the polygon by the
         double-support margins, 1 by the single-support ones (config).
     Outputs:
-      p_WCoM_corrected (2) [m], v_WCoM_corrected (2) [m/s],
+      p_WCoM_corrected (2) [m], v_WCoM_corrected (2) [m/s]: the corrected
+        reference,
+      p_WCoM_command (2) [m], v_WCoM_command (2) [m/s]: what the controller
+        tracks, the reference plus the measured CoM feedback's offset
+        (single support, :mod:`.correction`),
       p_WZmp (2) [m]: the ZMP of the tick (the desired motion's LIPM ZMP in
         pass-through),
       status (4): [constraint_active, solve_ok, fallback_count, solve_time_ms],
@@ -208,6 +244,9 @@ class ZmpCorrector(LeafSystem):
                          ("p_WZmp", slice(6, 8))):
             self.DeclareVectorOutputPort(
                 name, sl.stop - sl.start, self._copier(sl), prerequisites_of_calc=state_only)
+        for name, a, b in (("p_WCoM_command", 0, 17), ("v_WCoM_command", 2, 19)):
+            self.DeclareVectorOutputPort(name, 2, self._adder(a, b),
+                                         prerequisites_of_calc=state_only)
         self.DeclareVectorOutputPort("status", 4, self._calc_status,
                                      prerequisites_of_calc=state_only)
         self.DeclareVectorOutputPort("diagnostics", 4, self._calc_diagnostics,
@@ -226,6 +265,12 @@ class ZmpCorrector(LeafSystem):
     def _copier(self, sl: slice):
         def calc(context: Context, out: BasicVector) -> None:
             out.SetFromVector(context.get_discrete_state(self._xd).get_value()[sl])
+        return calc
+
+    def _adder(self, a: int, b: int):
+        def calc(context: Context, out: BasicVector) -> None:
+            x = context.get_discrete_state(self._xd).get_value()
+            out.SetFromVector(x[a:a + 2] + x[b:b + 2])
         return calc
 
     def _calc_status(self, context: Context, out: BasicVector) -> None:

@@ -98,7 +98,10 @@ class SupportPhaseConfig:
       height), and once within landing_align_m / landing_align_deg of the
       contact pose's xy and orientation, on down at landing_speed_mps until
       it touches (a stiff position-controlled leg must not hit the ground).
-      The sag estimate is bounded by max_sag_m.
+      The sag estimate is bounded by max_sag_m. The approach to the hover
+      pose is filtered at landing_bandwidth_hz with its speed limited to
+      landing_approach_speed_mps (the swing filter's are for following the
+      operator's leg; the landing follows the operator's foot down).
     touchdown_corners, touchdown_s: the foot is down when this many of its
       sole corners carry load (and, with contact results, half of
       touch_force_n) for touchdown_s: an edge at least, it flattens as the
@@ -152,6 +155,8 @@ class SupportPhaseConfig:
     max_shift_offset_m: float = 0.02
     landing_hover_m: float = 0.006
     landing_speed_mps: float = 0.01
+    landing_bandwidth_hz: float = 1.0
+    landing_approach_speed_mps: float = 0.1
     landing_align_m: float = 0.002
     landing_align_deg: float = 0.5
     sag_filter_s: float = 0.2
@@ -185,6 +190,7 @@ class SupportPhaseConfig:
         positive = ("period_s", "shift_zmp_excursion_m", "min_transfer_s", "settle_speed_mps",
                     "swing_bandwidth_hz", "swing_speed_mps", "swing_rotation_speed_rps",
                     "landing_speed_mps", "sag_filter_s", "force_speed_mps", "release_s",
+                    "landing_bandwidth_hz", "landing_approach_speed_mps",
                     "moderation_bandwidth_hz", "base_height_speed_mps", "base_height_accel_mps2",
                     "base_rotation_speed_rps", "base_rotation_accel_rps2", "torso_speed_rps",
                     "torso_accel_rps2", "limb_speed_rps", "limb_accel_rps2")

@@ -399,6 +399,8 @@ class SupportPhasePlanner:
         self.can_lift = bool(config.enabled and single_support_available)
         c = config
         self._v_max = np.array([c.swing_speed_mps] * 3 + [c.swing_rotation_speed_rps] * 3)
+        self._v_max_land = np.array([c.landing_approach_speed_mps] * 3
+                                    + [c.swing_rotation_speed_rps] * 3)
         base_v = [c.base_height_speed_mps] + [c.base_rotation_speed_rps] * 3
         base_a = [c.base_height_accel_mps2] + [c.base_rotation_accel_rps2] * 3
         self.ref_v_max = (np.asarray(v_max, float) if v_max is not None
@@ -640,11 +642,16 @@ class SupportPhasePlanner:
                     target = clamp_swing_offset(u.swing_target, out, cfg)
                 else:
                     target = np.array([0.0, 0.0, hover, 0.0, 0.0, 0.0])
+                if s.phase == Phase.SWING:
+                    w_k, v_k = omega, self._v_max
+                else:  # the landing's approach: back over the contact pose, briskly
+                    w_k, v_k = 2 * math.pi * cfg.landing_bandwidth_hz, self._v_max_land
                 off[k], off_v[k], off_a = third_order_step(s.off[k], s.off_v[k], s.off_a,
-                                                           target, omega, self._v_max, dt)
+                                                           target, w_k, v_k, dt)
                 aligned = (float(np.linalg.norm(s.off[k, :2])) <= cfg.landing_align_m
                            and float(np.linalg.norm(s.off[k, 3:])) <= math.radians(
-                               cfg.landing_align_deg))
+                               cfg.landing_align_deg)
+                           and s.swing_tilt <= math.radians(cfg.landing_align_deg))
                 if (s.phase == Phase.LAND and aligned and s.off[k, 2] <= hover + 1e-3
                         and abs(s.off_v[k, 2]) <= 1.5 * cfg.landing_speed_mps):
                     # the last millimetres at constant speed, until it touches
@@ -672,6 +679,10 @@ class SupportPhasePlanner:
                 if math.isfinite(f):
                     vz = float(np.clip(cfg.force_gain_mps_per_n * (f - f_target),
                                        -cfg.force_speed_mps, cfg.force_speed_mps))
+                if s.phase == Phase.LAND and f < 0.5 * cfg.touch_force_n and int(np.sum(
+                        np.asarray(u.contact_mask)[4 * k:4 * k + 4] > 0.5)) < cfg.touchdown_corners:
+                    # a corner touched, the sole is not down yet: on at the landing speed
+                    vz = min(vz, -cfg.landing_speed_mps)
                 z = min(max(s.off[k, 2] + vz * dt, -cfg.force_range_m), cfg.max_lift_m)
                 off_v[k] = -s.off[k] / cfg.release_s  # the rest (tiny once down) released
                 off[k] = s.off[k] + off_v[k] * dt
