@@ -11,7 +11,9 @@ default the recording's own sample period, so that each tick consumes one
 frame. What it leaves out: the diagram's loggers, the full BalanceMonitor
 (only the CoM and the feet polygon the corrector reads are computed) and the
 SupportPhaseManager, which in double support passes the mapper's CoM through
-one tick late and commands nothing else.
+one tick late and its posture and base references unchanged, and commands
+nothing else (the corrector's measured CoM feedback, a single-support
+offset, stays zero).
 
 Tick k at t_k = k T follows the diagram's event order (unrestricted updates,
 then discrete updates, each computed from the state before them):

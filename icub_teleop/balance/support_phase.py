@@ -153,10 +153,10 @@ class SupportPhaseConfig:
     tilt_gain_per_s: float = 4.0
     max_tilt_offset_deg: float = 5.0
     max_shift_offset_m: float = 0.02
-    landing_hover_m: float = 0.006
-    landing_speed_mps: float = 0.01
-    landing_bandwidth_hz: float = 1.0
-    landing_approach_speed_mps: float = 0.1
+    landing_hover_m: float = 0.003
+    landing_speed_mps: float = 0.03
+    landing_bandwidth_hz: float = 2.0
+    landing_approach_speed_mps: float = 0.15
     landing_align_m: float = 0.002
     landing_align_deg: float = 0.5
     sag_filter_s: float = 0.2

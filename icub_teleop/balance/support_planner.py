@@ -679,10 +679,17 @@ class SupportPhasePlanner:
                 if math.isfinite(f):
                     vz = float(np.clip(cfg.force_gain_mps_per_n * (f - f_target),
                                        -cfg.force_speed_mps, cfg.force_speed_mps))
-                if s.phase == Phase.LAND and f < 0.5 * cfg.touch_force_n and int(np.sum(
+                if s.phase == Phase.LAND and int(np.sum(
                         np.asarray(u.contact_mask)[4 * k:4 * k + 4] > 0.5)) < cfg.touchdown_corners:
-                    # a corner touched, the sole is not down yet: on at the landing speed
-                    vz = min(vz, -cfg.landing_speed_mps)
+                    # a corner touched, the sole is not down yet: on at the landing
+                    # speed while light, and the tilt feedback turns it flat
+                    if not f >= cfg.touch_force_n:
+                        vz = min(vz, -cfg.landing_speed_mps)
+                    R_int = rotation_exp(s.off[k, 3:]) @ s.R_anchor[k]
+                    e = rotation_log(R_int @ u.X_soles[k][0].T)[:2]
+                    lim = math.radians(cfg.max_tilt_offset_deg)
+                    tilt_rate[k] = cfg.tilt_gain_per_s * e
+                    tilt[k] = np.clip(tilt[k] + tilt_rate[k] * dt, -lim, lim)
                 z = min(max(s.off[k, 2] + vz * dt, -cfg.force_range_m), cfg.max_lift_m)
                 off_v[k] = -s.off[k] / cfg.release_s  # the rest (tiny once down) released
                 off[k] = s.off[k] + off_v[k] * dt
