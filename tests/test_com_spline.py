@@ -61,10 +61,10 @@ def test_the_curve_stays_between_its_samples_and_waits_or_continues_at_the_ends(
     assert com_on_spline(t, x, 0.025) == pytest.approx(end + 0.5 * (x[2] - x[1]))
     assert com_on_spline(t, x, 0.05) == pytest.approx(end + (x[2] - x[1]))
     # one sample (repeated stamps): held
-    one_t, one_x = push_sample(np.zeros(0), np.zeros((0, 2)), 1.0, [0.3, 0.4])
+    one_t, one_x = push_sample((), (), 1.0, [0.3, 0.4])
     assert com_on_spline(one_t, one_x, 5.0) == pytest.approx([0.3, 0.4])
     t2, x2 = push_sample(one_t, one_x, 1.01, [0.5, 0.6])
-    assert t2.tolist() == [1.0, 1.0, 1.01] and x2[-1].tolist() == [0.5, 0.6]
+    assert t2 == (1.0, 1.0, 1.01) and x2[-1] == (0.5, 0.6)
 
 
 def test_the_delay_is_the_latest_samples_largest_age_and_shrinks_only_when_allowed():

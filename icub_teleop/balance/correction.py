@@ -97,6 +97,9 @@ from .zmp_qp import ZmpQp
 
 _log = logging.getLogger(__name__)
 
+_ZERO2 = np.zeros(2)
+_ZERO2.flags.writeable = False
+
 __all__ = ["CorrectorState", "ReferenceSource", "RegularisationTarget", "ZmpCorrection"]
 
 
@@ -133,8 +136,9 @@ class CorrectorState:
     capture_constraint_active: bool = False
     tick_count: int = 0
     capture_reset_count: int = 0
-    p_offset: np.ndarray = field(default_factory=lambda: np.zeros(2))  # measured CoM feedback
-    v_offset: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    # the measured CoM feedback's offset (zero: one shared read-only array)
+    p_offset: np.ndarray = field(default_factory=lambda: _ZERO2)
+    v_offset: np.ndarray = field(default_factory=lambda: _ZERO2)
 
     SIZE = 21
 
@@ -266,7 +270,7 @@ class ZmpCorrection:
                               fallback_count=s.fallback_count + 1, solve_time_ms=0.0,
                               tick_count=s.tick_count + 1,
                               capture_reset_count=s.capture_reset_count,
-                              p_offset=s.p_offset.copy())
+                              p_offset=s.p_offset)
 
     # -- the tick ---------------------------------------------------------
     def tick(self, state: CorrectorState, p_WCoM_desired: np.ndarray,
@@ -396,5 +400,5 @@ class ZmpCorrection:
             if float(np.max(np.abs(new))) < 1e-9:
                 new = np.zeros(2)
         else:
-            return off, s.v_offset if (s.v_offset == 0.0).all() else np.zeros(2)
+            return off, _ZERO2
         return new, (new - off) / T

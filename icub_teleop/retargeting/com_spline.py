@@ -36,52 +36,52 @@ curve waits at c(t_1).
 Plain functions on numpy arrays; units: s, m.
 """
 
-import math
-
 import numpy as np
 
 __all__ = ["com_delay", "com_on_spline", "push_sample"]
 
 
-def push_sample(t: np.ndarray, x: np.ndarray, t_new: float, x_new: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """The three latest samples (t (3,), x (3, 2)) after x_new at t_new [s];
-    with no history (t empty) the new sample three times."""
-    x_new = np.asarray(x_new, dtype=float)
-    if t.size != 3:
-        return np.full(3, float(t_new)), np.vstack([x_new, x_new, x_new])
-    return (np.array([t[1], t[2], float(t_new)]), np.vstack([x[1], x[2], x_new]))
+def push_sample(t: tuple, x: tuple, t_new: float, x_new) -> tuple[tuple, tuple]:
+    """The three latest samples (t: 3 stamps [s], x: 3 (x, y) [m], oldest
+    first, as tuples of floats) after x_new at t_new [s]; with no history
+    (t empty) the new sample three times."""
+    p = (float(x_new[0]), float(x_new[1]))
+    if len(t) != 3:
+        t_new = float(t_new)
+        return (t_new, t_new, t_new), (p, p, p)
+    return (t[1], t[2], float(t_new)), (x[1], x[2], p)
 
 
-def com_delay(delay_s: float, now: float, t: np.ndarray, shrink_per_s: float = 0.0,
+def com_delay(delay_s: float, now: float, t: tuple, shrink_per_s: float = 0.0,
               since_s: float = 0.0) -> float:
-    """The curve's delay D [s] at tick `now` for the samples' stamps t (3,):
+    """The curve's delay D [s] at tick `now` for the samples' stamps t (3):
     the largest age now − t_2 of the latest sample seen (NaN: none yet),
     allowed to shrink by shrink_per_s × since_s (a stream whose clock drifts
     from the simulation's; 0 for a recording replayed on the simulation's
     clock). A fresh start (the one sample repeated) starts again from its
     own age."""
-    age = float(now) - float(t[2])
-    if not math.isfinite(delay_s) or t[0] == t[2]:
+    age = now - t[2]
+    if delay_s != delay_s or t[0] == t[2]:  # NaN, or a fresh start
         return age
     return max(delay_s - shrink_per_s * since_s, age)
 
 
-def com_on_spline(t: np.ndarray, x: np.ndarray, u: float) -> np.ndarray:
+def com_on_spline(t: tuple, x: tuple, u: float) -> np.ndarray:
     """The curve of the module docstring at u [s] on the stamps' clock, for
-    samples t (3,) [s], x (3, 2) [m] (oldest first)."""
-    t1, t2 = float(t[1]), float(t[2])
+    samples t (3 stamps [s]) and x (3 (x, y) [m]), oldest first; (2,) [m]."""
+    t1, t2 = t[1], t[2]
     d = t2 - t1
-    x0, x1, x2 = x[0], x[1], x[2]
+    (x0, y0), (x1, y1), (x2, y2) = x
     if not d > 0.0:  # a single sample (or repeated stamps): hold it
-        return x2.copy()
+        return np.array([x2, y2])
     s = (u - t1) / d
     if s <= 0.0:
-        return 0.5 * (x0 + x1)
+        return np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1)])
     if s <= 1.0:
         a = 0.5 * (1.0 - s) * (1.0 - s)
         c = 0.5 * s * s
-        return a * x0 + (1.0 - a - c) * x1 + c * x2
+        b = 1.0 - a - c
+        return np.array([a * x0 + b * x1 + c * x2, a * y0 + b * y1 + c * y2])
     # past the last interval: on at the end velocity for one interval at most
     e = min(s - 1.0, 1.0)
-    return 0.5 * (x1 + x2) + e * (x2 - x1)
+    return np.array([0.5 * (x1 + x2) + e * (x2 - x1), 0.5 * (y1 + y2) + e * (y2 - y1)])

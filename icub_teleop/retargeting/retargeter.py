@@ -180,8 +180,8 @@ class RetargetingOutput:
     o, o_orthogonal: eq. (4) (clamped) and eq. (6) offsets (diagnostics).
     base_rpy_delta: (3,) the clamped pelvis rotation since the start, roll,
     pitch, yaw about the heading axes [rad].
-    com_t, com_x: the three latest mapped CoMs (3, 2) [m], oldest first, at
-    their stamps (3,) [s] (spaced by the rate's sample intervals; a fresh
+    com_t, com_x: the three latest mapped CoMs ((x, y) [m], oldest first) at
+    their stamps [s], tuples of floats (spaced by the rate's sample intervals; a fresh
     start, after a gap or a restarted clock, repeats the one sample). The
     smoother sends the CoM on the curve through them (com_spline), not the
     latest sample held.
@@ -196,8 +196,8 @@ class RetargetingOutput:
     o_orthogonal: float = 0.5
     base_rpy_delta: np.ndarray = field(default_factory=lambda: np.zeros(3))
     q_desired_rate: np.ndarray = field(default_factory=lambda: np.zeros(32))  # [rad/s]
-    com_t: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [s]
-    com_x: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # [m]
+    com_t: tuple = ()  # [s]
+    com_x: tuple = ()  # ((x, y) [m], ...)
 
 
 @dataclass(frozen=True)
@@ -397,13 +397,12 @@ class Retargeter:
                 rate = state.output.q_desired_rate
         # the CoM's samples for the smoother's curve, stamped at the rate's
         # sample intervals; a new curve after a gap or a restarted clock
-        p_com = np.asarray(p_com, dtype=float)
         com_t, com_x = state.output.com_t, state.output.com_x
         if (state.frames_mapped > 0 and dt is not None and 0.0 < dt <= cfg.rate_max_gap_s
-                and com_t.size == 3):
-            com_t, com_x = push_sample(com_t, com_x, float(com_t[2]) + dt, p_com)
+                and len(com_t) == 3):
+            com_t, com_x = push_sample(com_t, com_x, com_t[2] + dt, p_com)
         else:
-            com_t, com_x = push_sample(np.zeros(0), com_x, float(frame.t), p_com)
+            com_t, com_x = push_sample((), com_x, float(frame.t), p_com)
         out = RetargetingOutput(
             q_desired=q_c, p_WCoM_desired=p_com, base_ref=base_ref,
             contact_mode=int(contact.mode), human_q=ja.reshape(-1).copy(), o=o_c,

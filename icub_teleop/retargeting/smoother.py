@@ -254,11 +254,11 @@ class ReferenceSmoother:
         continuation past the latest interval can leave it); the latest
         sample when the target has no samples."""
         t = target.com_t
-        if t.size != 3 or not math.isfinite(delay_s):
+        if len(t) != 3 or not math.isfinite(delay_s):
             return target.p_WCoM_desired
         u = now - delay_s
         c = com_on_spline(t, target.com_x, u)
-        if (u > float(t[2]) and self.com_polygon is not None
+        if (u > t[2] and self.com_polygon is not None
                 and polygon.signed_distance(self.com_polygon, c) < 0.0):
             c = polygon.project(self.com_polygon, c)
         return c
@@ -274,7 +274,7 @@ class ReferenceSmoother:
         instead of being taken at once."""
         if self.clock_compensation:
             st = self._clock(st, now, t_target, frame_t)
-        if target.com_t.size == 3:
+        if len(target.com_t) == 3:
             delay = com_delay(st.com_delay_s, now, target.com_t,
                               self.COM_DELAY_SHRINK if self.clock_compensation else 0.0,
                               now - st.t_refs)
