@@ -1,7 +1,7 @@
 """The retargeting mapper's CoM clamp and the ZMP corrector's polygon agree:
 the mapper keeps its CoM in the support polygon shrunk by the corrector's
-margins plus its capture margin, the polygon where a CoM at rest is one the
-corrector passes through unchanged."""
+margins (its ZMP polygon), where a CoM at rest is balanced by the
+corrector's own criterion."""
 
 import numpy as np
 import pytest
@@ -29,40 +29,48 @@ def _same_polygon(a: polygon.SupportPolygon, b: polygon.SupportPolygon) -> bool:
                for p, q in ((a, b), (b, a)) for v in np.asarray(p.vertices))
 
 
-def test_the_mappers_safe_polygon_is_the_correctors_capture_polygon(targets):
+def test_the_mappers_safe_polygon_is_the_correctors_zmp_polygon(targets):
     zmp = ZmpCorrectorConfig()
     com = RetargetingConfig().com
-    assert com.robot_margin_m == pytest.approx(zmp.margin_m + zmp.capture_margin_m)
-    assert com.robot_margin_y_m == pytest.approx(zmp.margin_y_m + zmp.capture_margin_m)
+    assert (com.robot_margin_m, com.robot_margin_y_m) == (zmp.margin_m, zmp.margin_y_m)
     corr = ZmpCorrection(zmp)
-    capture = corr.capture_polygon(corr.shrunk_polygon(targets.support))
     safe = Retargeter(targets).safe_polygon
-    assert _same_polygon(safe, capture)
+    assert _same_polygon(safe, corr.shrunk_polygon(targets.support))
+    # the former clamp, a 4 cm disc, reached 1.5 cm further out sideways
     assert not _same_polygon(safe, polygon.shrink(targets.support, 0.04))
 
 
-def test_a_mapped_com_at_rest_passes_the_corrector_unchanged_anywhere_in_the_safe_polygon(
-        targets):
-    """Every CoM the mapper can send, held still, comes out of the corrector
-    as it went in (no constraint active); with the mapper's former 4 cm
-    disc, the CoMs between 4 and 6 cm from the outer sole edges were pulled
-    inwards (the corrector's polygon is 5.5 cm in sideways)."""
+def test_a_mapped_com_at_rest_is_one_the_corrector_holds(targets):
+    """Every CoM the mapper can send, held still: from the capture margin
+    inside the safe polygon's boundary on the corrector passes it through
+    unchanged (no constraint active); on the boundary it moves it by at most
+    the capture margin. With the mapper's former 4 cm disc, CoMs 4 cm from
+    the outer sole edges, 1.5 cm past the corrector's polygon, were pulled in
+    by more."""
     zmp = ZmpCorrectorConfig()
     corr = ZmpCorrection(zmp)
     safe = Retargeter(targets).safe_polygon
-    V = np.asarray(safe.vertices)
-    rng = np.random.default_rng(0)
-    w = rng.dirichlet(np.ones(len(V)), 200)
-    points = np.vstack([w @ V, V])  # inside and on the corners
+    inner = corr.capture_polygon(corr.shrunk_polygon(targets.support))
     measured = np.array([0.0, 0.0, 0.49, 0.0, 0.0, 0.0])
-    for p in points:
+
+    def hold(p, ticks):
         s = corr.initial_state(p)
-        for _ in range(3):
+        states = []
+        for _ in range(ticks):
             s = corr.tick(s, p, measured, targets.support)
-            assert not s.constraint_active
-        assert s.p_WCoM == pytest.approx(p, abs=1e-12)
+            states.append(s)
+        return states
+
+    rng = np.random.default_rng(0)
+    V = np.asarray(inner.vertices)
+    for p in np.vstack([rng.dirichlet(np.ones(len(V)), 200) @ V, V]):
+        states = hold(p, 3)
+        assert not any(s.constraint_active for s in states)
+        assert states[-1].p_WCoM == pytest.approx(p, abs=1e-12)
+    for p in np.asarray(safe.vertices):
+        c = hold(p, 1500)[-1].p_WCoM
+        assert np.linalg.norm(c - p) <= np.sqrt(2) * zmp.capture_margin_m + 1e-6
     old = polygon.shrink(targets.support, 0.04)
-    outer = max(np.asarray(old.vertices).tolist(), key=lambda v: abs(v[1]))
-    s = corr.initial_state(np.array(outer))
-    s = corr.tick(s, np.array(outer), measured, targets.support)
-    assert s.constraint_active
+    outer = np.array(max(np.asarray(old.vertices).tolist(), key=lambda v: abs(v[1])))
+    c = hold(outer, 1500)[-1].p_WCoM
+    assert np.linalg.norm(c - outer) > 0.01

@@ -274,8 +274,8 @@ def _robot_front_back(targets: RobotTargets, margin: float) -> tuple[float, floa
 def _eq5_config() -> ComConfig:
     """A robot margin smaller than half a sole's width (2.7 cm), the same
     every way: the feet line's ends (the sole centres) are inside the safe
-    polygon, so eq. (5) shows unclamped. (The default 4.5 cm fore-aft and
-    6 cm sideways clamp them: see the next tests.)"""
+    polygon, so eq. (5) shows unclamped. (The default 4 cm fore-aft and
+    5.5 cm sideways clamp them: see the next tests.)"""
     return ComConfig(robot_margin_m=0.02, robot_margin_y_m=-1.0)
 
 

@@ -145,8 +145,8 @@ def assert_inside(r: Retargeter, targets: RobotTargets, p: np.ndarray) -> None:
 def _eq5_config() -> RetargetingConfig:
     """A robot CoM margin under half a sole's width (2.7 cm), so that the
     ends of the feet line are inside the safe polygon and eq. (5) is exact
-    all the way onto each foot (the default 6 cm sideways clamps at
-    o ~ 0.25 / 0.75); the same margin every way."""
+    all the way onto each foot (the default 5.5 cm sideways clamps at
+    o ~ 0.2 / 0.8); the same margin every way."""
     cfg = RetargetingConfig()
     cfg.com.robot_margin_m = 0.02
     cfg.com.robot_margin_y_m = -1.0

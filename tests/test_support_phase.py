@@ -246,3 +246,19 @@ def test_motion_variants():
     assert c.t[-1] == pytest.approx(m.t[-1] - 1.5, abs=1e-9) and np.all(np.diff(c.t) > 0)
     with pytest.raises(MotionDataError, match="unknown motion variant"):
         apply_variant(m, "teleport")
+
+
+def test_a_long_transfer_is_slowed_to_the_shift_speed_limit():
+    """Past ~4 cm the speed limit sets a transfer's length (peak speed
+    1.875 D / T), not the ZMP excursion: the capture point runs at most
+    sqrt(h/g) v_max ahead of the CoM into the stance sole."""
+    e, v_max = 0.008, 0.08
+    for D in (0.033, 0.068, 0.12):
+        T = transfer_duration(D, H, e, 0.5, v_max)
+        assert T == pytest.approx(max(transfer_duration(D, H, e, 0.5), 1.875 * D / v_max))
+        tau = np.linspace(0, 1, 20001)
+        s = np.array([minimum_jerk(x) for x in tau])
+        v = np.gradient(s * D, tau * T)
+        assert np.max(np.abs(v)) <= v_max * (1 + 1e-3)
+    assert transfer_duration(0.033, H, e, 0.5, v_max) == transfer_duration(0.033, H, e, 0.5)
+    assert transfer_duration(0.068, H, e, 0.5, v_max) > transfer_duration(0.068, H, e, 0.5)

@@ -67,10 +67,12 @@ class SupportPhaseConfig:
     enabled: false keeps the robot in double support whatever the operator
       does (single-support requests are then counted as filtered).
     min_request_s: a requested contact mode must hold this long.
-    shift_zmp_excursion_m, min_transfer_s: a CoM transfer of length D lasts
-      T = sqrt(5.77 D h / (g e)), at least min_transfer_s: the peak
+    shift_zmp_excursion_m, min_transfer_s, shift_speed_max_mps: a CoM
+      transfer of length D lasts T = sqrt(5.77 D h / (g e)), at least
+      min_transfer_s and 1.875 D / shift_speed_max_mps: the peak
       acceleration of a minimum-jerk move is 5.77 D / T^2, so its LIPM ZMP
-      leaves the CoM path by at most e.
+      leaves the CoM path by at most e, and its peak speed 1.875 D / T, so
+      its capture point runs at most sqrt(h/g) times that ahead of the CoM.
     com_target_margin_m: the single-support CoM target (on the stance sole's
       centre line, fore-aft where the mapper wants it) stays this much
       further inside the single-support ZMP polygon fore-aft.
@@ -136,6 +138,7 @@ class SupportPhaseConfig:
     min_request_s: float = 0.1
     shift_zmp_excursion_m: float = 0.008
     min_transfer_s: float = 0.5
+    shift_speed_max_mps: float = 0.08
     com_target_margin_m: float = 0.01
     settle_speed_mps: float = 0.03
     settle_s: float = 0.1
@@ -188,6 +191,7 @@ class SupportPhaseConfig:
         def bad(name: str, why: str) -> BalanceConfigError:
             return BalanceConfigError(f"SupportPhaseConfig.{name}: {why}")
         positive = ("period_s", "shift_zmp_excursion_m", "min_transfer_s", "settle_speed_mps",
+                    "shift_speed_max_mps",
                     "swing_bandwidth_hz", "swing_speed_mps", "swing_rotation_speed_rps",
                     "landing_speed_mps", "sag_filter_s", "force_speed_mps", "release_s",
                     "landing_bandwidth_hz", "landing_approach_speed_mps",

@@ -14,7 +14,9 @@ support) into safe contact transitions. Phases (`Phase`):
           corrector plans on both soles with the double-support margins.
   SHIFT   a single-support request: the CoM reference moves over the stance
           sole (minimum jerk, slow enough that its LIPM ZMP leaves the CoM
-          path by at most `shift_zmp_excursion_m`); the corrector still plans
+          path by at most `shift_zmp_excursion_m` and its speed stays under
+          `shift_speed_max_mps`, which bounds how far the capture point
+          runs ahead of the CoM into the stance sole's small polygon); the corrector still plans
           on both soles, with the single-support margins so that the CoM can
           get over one sole at all (a 5.4 cm wide sole shrunk by the 5.5 cm
           double-support margin has no area). The swing-side sole is unloaded
@@ -156,11 +158,13 @@ def minimum_jerk(tau: float) -> float:
 
 
 def transfer_duration(distance_m: float, com_height_m: float, excursion_m: float,
-                      min_s: float) -> float:
+                      min_s: float, speed_max_mps: float = math.inf) -> float:
     """Duration [s] of a minimum-jerk CoM move whose LIPM ZMP leaves the CoM
-    path by at most excursion_m (peak acceleration 5.77 D / T^2)."""
-    return max(min_s, math.sqrt(5.7735 * max(distance_m, 0.0) * com_height_m
-                                / (GRAVITY * excursion_m)))
+    path by at most excursion_m (peak acceleration 5.77 D / T^2) and whose
+    speed stays under speed_max_mps (peak speed 1.875 D / T), at least min_s."""
+    D = max(distance_m, 0.0)
+    return max(min_s, math.sqrt(5.7735 * D * com_height_m / (GRAVITY * excursion_m)),
+               1.875 * D / speed_max_mps)
 
 
 def third_order_step(x: np.ndarray, v: np.ndarray, a: np.ndarray, target: np.ndarray,
@@ -519,7 +523,8 @@ class SupportPhasePlanner:
             if target is not None:
                 D = float(np.linalg.norm(np.asarray(target) - s.p_out))
                 new.update(p_from=s.p_out.copy(), t_from=t, T_blend=transfer_duration(
-                    D, h, cfg.shift_zmp_excursion_m, cfg.min_transfer_s))
+                    D, h, cfg.shift_zmp_excursion_m, cfg.min_transfer_s,
+                    cfg.shift_speed_max_mps))
 
         def shift_to(side: int) -> None:
             enter(Phase.SHIFT, side, self.stance_target(u, side))

@@ -56,11 +56,12 @@ class ComConfig:
       by these [m], fore-aft and sideways (world x, y: the polygon minus the
       box, as the ZMP corrector's margins; robot_margin_y_m < 0 uses
       robot_margin_m, a disc). The defaults are the ZMP corrector's margins
-      plus its capture margin (ZmpCorrectorConfig: margin_m, margin_y_m,
-      capture_margin_m): a CoM at rest anywhere in the safe polygon has its
-      capture point in the corrector's capture polygon, so the corrector
-      passes the mapped CoM through unchanged; a larger safe polygon only
-      asks for CoMs the corrector never lets the robot reach.
+      (ZmpCorrectorConfig: margin_m, margin_y_m): the safe polygon is the
+      corrector's ZMP polygon, where a CoM at rest is balanced by the
+      corrector's own criterion (it passes one unchanged from its capture
+      margin inside the boundary on, and moves one on the boundary by at
+      most that margin); a larger safe polygon asks for CoMs the corrector
+      never lets the robot reach.
     offset_range: o of eq. (4) is clamped to it (0 = left foot, 1 = right).
     orthogonal_reference: "feet_line": eq. (6)-(7) as in the paper, one
       linear map of [-back_H, forw_H] onto [-back_R, forw_R]; "start": the
@@ -78,8 +79,8 @@ class ComConfig:
     human_toe_front_m: float = 0.15
     human_reference_pelvis_height_m: float = 0.954
     scale_human_range: bool = True
-    robot_margin_m: float = 0.045  # fore-aft [m]
-    robot_margin_y_m: float = 0.06  # sideways [m]; < 0: robot_margin_m
+    robot_margin_m: float = 0.04  # fore-aft [m]
+    robot_margin_y_m: float = 0.055  # sideways [m]; < 0: robot_margin_m
     offset_range: list[float] = field(default_factory=lambda: [0.0, 1.0])
     orthogonal_reference: str = "start"  # project default: no jump at the start
     clamp: bool = True
