@@ -9,8 +9,8 @@ run's summary, progress line and safety monitor read.
 The teleoperation diagram:
 
 ```
- MvnSource ─human_frame─▶ RetargetingMapper ─p_WCoM_desired, contact_mode─▶ SupportPhaseManager ─p_WCoM_desired─▶ ZmpCorrector ─p/v_WCoM_corrected─▶ DifferentialIkController ─desired_state─▶ plant (iCub + ground, SAP 1 ms, PD actuators)
-                                  │ q_desired, base_ref ─────────────────────────────│── support_stack, feet_offset ──────────────────────────▶ │                                       │
+ MvnSource ─human_frame─▶ RetargetingMapper ─p_WCoM_desired, contact_mode─▶ SupportPhaseManager ─p_WCoM_desired─▶ ZmpCorrector ─p/v_WCoM_command──▶ DifferentialIkController ─desired_state─▶ plant (iCub + ground, SAP 1 ms, PD actuators)
+                                  │ q_desired, base_ref ────────────────────────────▶│── support_stack, feet_offset, q_desired, base_ref ─────▶ │                                       │
  BalanceMonitor ◀─ contact results, state, support_mode ── com_state, feet_polygon ─▶ ZmpCorrector (margin_mode)   ◀──────────── plant_state ─────────────┘
 ```
 
@@ -18,8 +18,10 @@ The SupportPhaseManager (balance/support_phase.py) turns the mapper's contact mo
 into safe transitions to and from single support: it moves the CoM over
 the stance foot before the BalanceMonitor's `feet_polygon` (the planned
 stance feet, its `support_mode` output) shrinks to that sole, switches the
-controller's stack and lifts the swing foot; in double support it passes
-the mapper's CoM through unchanged.
+controller's stack and lifts the swing foot; it moderates the controller's
+posture and base references outside double support (bounded speed and
+acceleration, the base no higher than at the start); in double support it
+passes the mapper's CoM and references through unchanged.
 
 With `scenario.kinematic` there is no physics: the controller integrates its
 own configuration (open loop) and a KinematicRobot system turns it into the
