@@ -10,7 +10,6 @@ from icub_teleop.app.run import run_scenario
 from icub_teleop.app.scenario import load_scenario
 from icub_teleop.balance.monitor import SLICES as BAL
 from icub_teleop.balance.support_planner import LOG, Phase
-from icub_teleop.geometry import polygon
 from icub_teleop.motion.load import load_motion
 
 SWING_CORNERS = {"left": slice(4, 8), "right": slice(0, 4)}  # contact_mask of the swing sole
@@ -90,46 +89,3 @@ def run_window(out: Path, take_dir: Path, start_s: float, tail_s: float = 1.5,
     sc.duration_s = float(motion.t[-1]) + sc.motion.hold_start_s + tail_s
     summary = run_scenario(sc, out, progress=False, motion=motion)
     return summary, dict(np.load(out / "signals.npz"))
-
-
-def hold_figures(signals: dict) -> dict:
-    """Over the single support (the support phases' SWING): the measured
-    ZMP against the stance polygon the corrector planned in (logged
-    zmp_polygon: fraction inside, least margin [m]), the CoP's least margin
-    in the contact polygon [m], the stance sole's largest tilt [deg] and
-    slip [m]; per lift when the swing sole came down (the phases left LAND)
-    against when the operator's did (the mapper's contact mode back to
-    double support) [s]."""
-    sp, ts = signals["support_phase"], signals["support_phase.t"]
-    b, tb = signals["balance"].T, signals["balance.t"]
-    k = np.clip(np.searchsorted(ts, tb, side="right") - 1, 0, ts.size - 1)
-    phase = np.rint(sp[LOG["phase"]][k]).astype(int)
-    on = phase == Phase.SWING
-    stance = np.rint(sp[LOG["stance"]][k]).astype(int)[on] - 1
-    rows = np.flatnonzero(on)
-    kz = np.clip(np.searchsorted(signals["zmp_polygon.t"], tb[on], side="right") - 1, 0,
-                 signals["zmp_polygon.t"].size - 1)
-    margins = []
-    for V, p in zip(signals["zmp_polygon"].T[kz], b[on, BAL["p_WZmp_lipm"]]):
-        pts = V.reshape(-1, 2)
-        pts = pts[np.all(np.isfinite(pts), axis=1)]
-        margins.append(polygon.signed_distance(polygon.convex_hull(pts), p))
-    margins = np.array(margins)
-    ph = np.rint(sp[LOG["phase"]]).astype(int)
-    mode, tm = np.rint(signals["contact_mode"][0]), signals["contact_mode.t"]
-    landings = []
-    for i0 in np.flatnonzero(np.diff((ph == Phase.SWING).astype(int)) == 1) + 1:
-        after = np.flatnonzero(~np.isin(ph[i0:], (Phase.SWING, Phase.LAND)))
-        back = np.flatnonzero((tm > ts[i0]) & (mode == 0))
-        landings.append((float(ts[i0 + after[0]]) if after.size else None,
-                         float(tm[back[0]]) if back.size else None))
-    return {
-        "single_support_s": float(on.sum() * (tb[1] - tb[0])),
-        "zmp_inside_stance_polygon_fraction": float(np.mean(margins >= 0.0)),
-        "zmp_min_margin_stance_polygon_m": float(margins.min()),
-        "cop_min_margin_m": float(b[on, BAL["polygon_margin_cop"]].min()),
-        "max_stance_foot_tilt_deg": float(np.degrees(
-            b[rows, BAL["foot_tilt"].start + stance].max())),
-        "max_stance_foot_slip_m": float(b[rows, BAL["foot_slip"].start + stance].max()),
-        "landings": landings,
-    }

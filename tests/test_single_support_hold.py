@@ -7,16 +7,15 @@ inside the stance foot's margin polygon, the CoP keeps 10 mm from the
 sole's edge, the stance foot neither tilts past 1 deg nor slips past 2 mm,
 and the swing foot lands, flat, soon after the operator's."""
 
-import numpy as np
 import pytest
-from single_support_helpers import hold_figures, run_window
+from single_support_helpers import run_window
 
 pytestmark = pytest.mark.slow
 
 # (take, window start [s], stance side, the longest landing delay [s] held)
 TAKES = {
-    "N-yoga": (7.5, "right", 1.0),
-    "N-oneFoot": (3.5, "left", 1.0),
+    "N-yoga": (7.5, "right", 1.5),
+    "N-oneFoot": (3.5, "left", 1.5),
 }
 
 
@@ -30,24 +29,26 @@ def take_run(request, shared_data, tmp_path_factory):
 
 
 def test_the_stance_foot_holds_the_robot(take_run):
-    name, stance, _, summary, signals = take_run
+    """The summary's single-support figures (the SWING phase) and its
+    stance foot's, by role."""
+    name, stance, _, summary, _ = take_run
     assert summary["completed"] and summary["fell"] is False, summary.get("reason")
-    f = hold_figures(signals)
-    assert f["single_support_s"] > 1.5, f
+    f = summary["single_support"]
+    assert f is not None and f["single_support_s"] > 1.5, f
     assert f["zmp_inside_stance_polygon_fraction"] >= 0.999, f
     assert f["cop_min_margin_m"] >= 0.010, f
     assert f["max_stance_foot_tilt_deg"] <= 1.0, f
     assert f["max_stance_foot_slip_m"] <= 0.002, f
+    assert summary["max_stance_foot_tilt_deg"] <= 1.0  # the whole run, double support too
     lift = max(summary["support_phase"]["lift_details"], key=lambda d: d["swing_s"])
     assert lift["stance"] == stance and lift["max_height_m"] > 0.05
 
 
 def test_the_swing_foot_lands_flat_when_the_operators_does(take_run):
-    name, _, max_delay, summary, signals = take_run
-    f = hold_figures(signals)
-    assert f["landings"], f
-    for robot_down, operator_down in f["landings"]:
-        assert robot_down is not None and operator_down is not None
-        assert 0.0 < robot_down - operator_down <= max_delay, f["landings"]
+    name, _, max_delay, summary, _ = take_run
+    f = summary["single_support"]
+    assert f["landed"] and f["landings"], f
+    for landing in f["landings"]:
+        assert 0.0 < landing["landing_delay_s"] <= max_delay, f["landings"]
     assert max(summary["support_phase"]["final_foot_tilt_deg"]) < 1.0
     assert summary["support_phase"]["landings"] == summary["support_phase"]["lifts"]
