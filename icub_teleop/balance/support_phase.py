@@ -142,7 +142,7 @@ class SupportPhaseConfig:
     com_target_margin_m: float = 0.01
     settle_speed_mps: float = 0.03
     settle_s: float = 0.1
-    stance_hold_s: float = 0.1
+    stance_hold_s: float = 0.2
     clearance_m: float = 0.03
     max_lift_m: float = 0.10
     max_reach_m: float = 0.06
