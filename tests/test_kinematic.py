@@ -72,6 +72,9 @@ def test_one_row_per_tick_as_the_diagram_logs(both):
     index = ours["source_status"][2]
     assert index[0] == index[1] == 0
     np.testing.assert_array_equal(np.diff(index[1:]), 1.0)
+    # the operator's segments at the skeleton's period (32 Hz), not every tick
+    np.testing.assert_array_equal(ours["human_segments.t"], theirs["human_segments.t"])
+    assert ours["human_segments.t"].size == int(round(2.0 * 32)) + 1
 
 
 @pytest.mark.parametrize("name, atol", [
@@ -80,7 +83,7 @@ def test_one_row_per_tick_as_the_diagram_logs(both):
     ("mapper_rejections", 0.0), ("mapper_input", 1e-12),
     ("com_desired", 1e-12), ("com_planned", 1e-12), ("com_corrected", 1e-9), ("com_velocity_corrected", 1e-7),
     ("zmp_corrector", 1e-7), ("source_status", 0.0), ("balance", 1e-7),
-    ("contact_mask", 0.0), ("support_polygon", 1e-9),
+    ("contact_mask", 0.0), ("support_polygon", 1e-9), ("human_segments", 0.0),
 ])
 def test_signals_equal_the_kinematic_diagram(both, name, atol):
     ours, theirs, _, _ = both

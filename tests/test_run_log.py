@@ -401,3 +401,94 @@ def test_a_live_run_logs_the_stage_stamps_of_each_sample(tmp_path):
     src = log.signals["source_status"]
     g = got[1:]
     assert _same(index[1:][g], src[2][:-1][g]) and _same(age[1:][g], src[0][:-1][g])
+
+
+def _recorded_animation(html: str) -> dict:
+    """Meshcat path -> {property: {frame: value}} of a StaticHtml's recorded
+    animation (its commands are base64 msgpack, one per fetch)."""
+    import base64
+    import re
+
+    import msgpack
+
+    tracks: dict = {}
+    for blob in re.findall(r'data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"', html):
+        cmd = msgpack.unpackb(base64.b64decode(blob))
+        if cmd.get("type") != "set_animation":
+            continue
+        for anim in cmd["animations"]:
+            for track in anim["clip"]["tracks"]:
+                tracks.setdefault(anim["path"], {})[track["name"]] = {
+                    int(k["time"]): np.asarray(k["value"], dtype=float) for k in track["keys"]}
+    return tracks
+
+
+def test_replay_html_draws_the_operator_beside_the_robot_from_the_log(tmp_path):
+    """A short kinematic squat: the log holds the operator's segments at the
+    skeleton's period and the placement (`skeleton` metadata); replay.html,
+    made from the log, animates a sphere per segment and a bone per joint,
+    each segment where SkeletonView puts the logged position of its frame,
+    the start pelvis at the visualizer's offset, the pelvis going down as
+    the operator squats."""
+    from icub_teleop.app.human_segments import split_segment_rows
+    from icub_teleop.app.meshcat_viz import SkeletonView
+    from icub_teleop.app.replay import SKELETON_METADATA
+    from icub_teleop.app.run_log import read_run_metadata
+    from icub_teleop.motion.model import JOINT_SEGMENTS, SEGMENT_INDEX
+
+    sc = _short("squat", 2.2)
+    sc.kinematic = True
+    s = run_scenario(sc, tmp_path / "run", progress=False, record_html=True)
+    assert s["completed"] and "replay_error" not in s
+    log = read_run_log(tmp_path / "run" / LOG_FILE)
+    t = log.signals["human_segments.t"]
+    np.testing.assert_allclose(np.diff(t), sc.visualizer.period_s, rtol=0, atol=1e-12)
+    assert log.fields["human_segments"].names[:3] == ["Pelvis_x", "Pelvis_y", "Pelvis_z"]
+    view = SkeletonView.from_metadata(read_run_metadata(tmp_path / "run" / LOG_FILE)
+                                      [SKELETON_METADATA])
+    assert view.p_WPelvis_start is not None and view.scale > 0.3
+    p_WS, quat = split_segment_rows(log.signals["human_segments"])
+    assert np.all(np.isfinite(p_WS))
+
+    tracks = _recorded_animation((tmp_path / "run" / "replay.html").read_text())
+    for name in SEGMENT_INDEX:
+        assert f"/teleop/human/joint/{name}" in tracks, name
+    for parent, child in JOINT_SEGMENTS:
+        assert f"/teleop/human/bone/{parent}-{child}" in tracks
+    fps = 1.0 / sc.visualization.publish_period
+    X = view.placement(None, None)
+    pelvis = tracks["/teleop/human/joint/Pelvis"][".position"]
+    assert len(pelvis) == t.size  # a frame per logged sample (32 Hz both)
+    for name, i in SEGMENT_INDEX.items():
+        pos = tracks[f"/teleop/human/joint/{name}"][".position"]
+        for k, value in pos.items():
+            j = int(np.searchsorted(t, k / fps + 1e-9, side="right")) - 1
+            np.testing.assert_allclose(value, view.points(X, p_WS[j])[i], rtol=0, atol=1e-9)
+    # the start pelvis stands at the offset (on the ground), and goes down
+    np.testing.assert_allclose(pelvis[0][:2], sc.visualizer.offset_W[:2], atol=1e-9)
+    z = np.array([pelvis[k][2] for k in sorted(pelvis)])
+    assert z[0] - z.min() > 0.05
+
+
+def test_a_live_runs_skeleton_starts_at_its_first_logged_frame():
+    """Without a start (live), the replay places the skeleton by the first
+    finite logged sample, the frame TeleopVisualizer drew first; samples
+    before it (no frame yet: NaN) are not drawn."""
+    from icub_teleop.app.human_segments import SEGMENT_ROWS, segment_row
+    from icub_teleop.app.meshcat_viz import SkeletonView, TeleopVisualizerConfig
+    from icub_teleop.app.replay import SKELETON_METADATA, _skeleton
+    from icub_teleop.motion.synthetic import make_motion
+
+    m = make_motion("squat")
+    rows = np.stack([segment_row(None), segment_row(m.frame(3)), segment_row(m.frame(40))], 1)
+    assert rows.shape == (SEGMENT_ROWS, 3) and np.isnan(rows[:, 0]).all()
+    signals = {"human_segments": rows, "human_segments.t": np.array([0.0, 0.5, 1.0])}
+    view = SkeletonView.make(TeleopVisualizerConfig())
+    assert view.p_WPelvis_start is None
+    meta = {SKELETON_METADATA: view.to_metadata()}
+    sk = _skeleton(signals, meta, 0.6, 1.0)
+    np.testing.assert_array_equal(sk.t, [1.0])
+    np.testing.assert_array_equal(sk.view.p_WPelvis_start, m.p_WS[3, 0])
+    np.testing.assert_array_equal(sk.view.quat_WPelvis_start, m.quat_WS[3, 0])
+    assert SkeletonView.from_metadata(sk.view.to_metadata()) == sk.view
+    assert _skeleton(signals, {}, 0.0, 1.0) is None  # a log without the placement

@@ -54,7 +54,8 @@ from ..robot.icub import load_robot_config
 from ..robot.kinematic_robot import KinematicRobot
 from ..robot.station import AddIcubStation, AddKinematicStation, Station, desired_state_for
 from .disturbance import BasePush
-from .meshcat_viz import TeleopVisualizer, set_default_camera
+from .human_segments import HumanSegments
+from .meshcat_viz import SkeletonView, TeleopVisualizer, set_default_camera
 from .robustness import controller_hold_monitor
 from .scenario import Scenario, load_scenario, load_scenario_motion
 from .stage_stamps import StageStamps
@@ -82,6 +83,8 @@ class BuiltDiagram:
 
     loggers: the logged signals by name (the keys of signals.npz).
     monitor: the balance monitor (every scenario has one).
+    skeleton: how the operator's skeleton is drawn (teleop; the run log's
+      `skeleton` metadata, for replay.html), or None.
     teleop: the teleoperation systems (None for `stand`).
     duration_s: the scenario's length when its duration_s is 0: the
       replayed recording with its lead-in, plus 0.5 s (None: no recording).
@@ -100,6 +103,7 @@ class BuiltDiagram:
     duration_s: Optional[float] = None
     simulator_monitor: Optional[Callable[..., EventStatus]] = None
     closers: list[Callable[[], None]] = field(default_factory=list)
+    skeleton: Optional[SkeletonView] = None
 
     def close(self) -> None:
         """Run every closer once, whatever each one raises."""
@@ -303,6 +307,13 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None, *,
     for name, port in logged.items():
         loggers[name] = LogVectorOutput(port, builder, period)
         loggers[name].set_name(f"log_{name}")
+    # the operator's segments, at the skeleton's drawing period (replay.html)
+    segments = builder.AddSystem(HumanSegments())
+    builder.Connect(source.GetOutputPort("human_frame"), segments.GetInputPort("human_frame"))
+    loggers["human_segments"] = LogVectorOutput(segments.GetOutputPort("segments"), builder,
+                                                scenario.visualizer.period_s)
+    loggers["human_segments"].set_name("log_human_segments")
+    skeleton = skeleton_view(scenario, motion, targets)
 
     # ---- visualization
     viz = None
@@ -315,12 +326,7 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None, *,
                                         role=Role.kIllustration))
         else:
             viz = add_meshcat_visualizer(builder, station, scenario, meshcat)
-        human_start = None if motion is None else motion.start_frame()
-        scale = targets.base_height / (motion.pelvis_height() if motion is not None else 1.0)
-        tv = builder.AddSystem(TeleopVisualizer(
-            meshcat, scenario.visualizer, human_start=human_start,
-            ground_z=0.0 if motion is None else motion.ground_z,
-            scale=scale if motion is not None else 0.55))
+        tv = builder.AddSystem(TeleopVisualizer(meshcat, scenario.visualizer, skeleton=skeleton))
         builder.Connect(source.GetOutputPort("human_frame"), tv.GetInputPort("human_frame"))
         builder.Connect(mapper.GetOutputPort("p_WCoM_desired"), tv.GetInputPort("p_WCoM_desired"))
         builder.Connect(zmp.GetOutputPort("p_WCoM_corrected"), tv.GetInputPort("p_WCoM_corrected"))
@@ -335,7 +341,19 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None, *,
         diagram, station, loggers, monitor, viz, meshcat, teleop=systems,
         duration_s=None if motion is None else float(motion.t[-1] - motion.t[0]) + 0.5,
         simulator_monitor=controller_hold_monitor(controller, scenario.safety),
-        closers=[source.close])
+        closers=[source.close], skeleton=skeleton)
+
+
+def skeleton_view(scenario: Scenario, motion: Optional[HumanMotion],
+                  targets: RobotTargets) -> SkeletonView:
+    """How the operator of `motion` (None: live) is drawn: scaled by the
+    robot's base height over the operator's N-pose pelvis height, placed by
+    the start frame the mapper takes (live: the first frame drawn, at the
+    default scale)."""
+    if motion is None:
+        return SkeletonView.make(scenario.visualizer)
+    return SkeletonView.make(scenario.visualizer, motion.start_frame(), motion.ground_z,
+                             targets.base_height / motion.pelvis_height())
 
 
 def MakeDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None, *,

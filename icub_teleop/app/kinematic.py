@@ -77,10 +77,12 @@ from ..robot.kinematic_robot import kinematic_state
 from ..robot.start_posture import load_start_posture
 from ..robot.station import MakeKinematicPlant
 from .. import __version__
+from .diagrams import skeleton_view
 from .endings import (Stopped, install_stop_handlers, restore_handlers, signal_name,
                       signals_held)
 from .plots import make_plots
-from .replay import replay_html_from_log
+from .human_segments import SEGMENT_ROWS, segment_row
+from .replay import SKELETON_METADATA, replay_html_from_log
 from .run_log import LOG_FILE, RunLogWriter, run_metadata, write_signals
 from .run_folder import atomic_write_bytes, atomic_write_json, atomic_write_npz, default_run_dir
 from .scenario import Scenario, load_scenario_motion
@@ -184,7 +186,10 @@ def retarget_kinematic(motion: HumanMotion, scenario: Scenario, *,
       (K+1, 2) [m, m/s]; contact_mode (K+1,); human_q (K+1, 66);
       mapper_status (K+1, 3); clamp_counts (K+1, 32); zmp_status (K+1, 4);
       controller_status (K+1, 2 L + 3); source_status (K+1, 3); p_WCoM
-      (K+1, 3) the robot's CoM at q [m]; and per tick (K,) the wall times
+      (K+1, 3) the robot's CoM at q [m]; human_segments_t (M,) [s] the
+      multiples of the skeleton's period (visualizer.period_s) and
+      human_segments (M, 73) the frame latched there (human_segments.py),
+      as the diagram logs them; and per tick (K,) the wall times
       [ms] mapper_ms, zmp_ms, controller_ms, tick_ms, jacobian_ms, level_ms
       (K, L), and tick_cpu_ms, the tick's thread CPU time [ms].
     """
@@ -333,7 +338,26 @@ class _Loop:
         kin.set_positions(A["q"][K])
         A["p_WCoM"][K] = kin.com_position()
         A["frames"] = np.array(m.num_samples)
+        A["human_segments_t"], A["human_segments"] = self._segments(A["t"],
+                                                                    A["source_status"][:, 2])
         return A
+
+    def _segments(self, t: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The diagram's `human_segments` log: at each multiple s of the
+        skeleton's period, the frame latched in the row a logger at s reads
+        (the first row at or after s: the state before the tick at s), from
+        that row's latched index."""
+        P = float(self.sc.visualizer.period_s)
+        ts = np.arange(int(math.floor(float(t[-1]) / P + 1e-9)) + 1) * P
+        rows = np.minimum(np.searchsorted(t, ts, side="left"), len(t) - 1)
+        frames = {}
+        out = np.empty((len(ts), SEGMENT_ROWS))
+        for k, j in enumerate(rows):
+            i = int(index[j])
+            if i not in frames:
+                frames[i] = segment_row(self.replay.frame(max(i, 0)))
+            out[k] = frames[i]
+        return ts, out
 
     def _record(self, j: int, q, cmd, rstate, sstate, p_planned, zs, status,
                 src: LatchedSample, now: float) -> None:
@@ -398,6 +422,9 @@ def to_signals(result: dict[str, np.ndarray], setup: KinematicSetup) -> dict[str
     out["plant_state"] = plant_states(result, setup).T.copy()
     for name in list(out):
         out[f"{name}.t"] = t.copy()
+    if "human_segments" in result:  # at the skeleton's period, not every row
+        out["human_segments"] = np.asarray(result["human_segments"], dtype=float).T.copy()
+        out["human_segments.t"] = np.asarray(result["human_segments_t"], dtype=float).copy()
     return out
 
 
@@ -496,6 +523,8 @@ def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[boo
         signals.update(balance_signals(res, sc, setup))
         writer = RunLogWriter(out_dir / LOG_FILE, scenario_yaml=yaml_dump_typed(sc),
                               metadata=run_metadata(sc.name, __version__))
+        writer.add_metadata(SKELETON_METADATA,
+                            skeleton_view(sc, motion, setup.targets).to_metadata())
         fields = signal_fields(setup.plant, setup.controller)
         for name in signals:
             if not name.endswith(".t"):

@@ -5,13 +5,17 @@ polygon.
 The skeleton is the MVN segments (a sphere per segment origin, a bone per
 joint), scaled by `scale` (default: robot/human height ratio) and placed
 beside the robot (`offset_W`), its start heading turned to face world +x like
-the robot. Everything is drawn with Meshcat.SetTransform(..., time) so it
-lands in the Meshcat recording (replay.html) as well as live.
+the robot (`SkeletonView`). `SkeletonDrawer` draws it, for TeleopVisualizer
+during a run and for replay.py from the logged `human_segments`, with
+Meshcat.SetTransform(..., time) so it lands in the Meshcat recording as well
+as live.
 
 `offline_meshcat()`: a Meshcat server for recording only (no browser);
 `set_default_camera(meshcat)`: the three-quarter view every run starts with.
 """
 
+import dataclasses
+import json
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -75,6 +79,112 @@ def skeleton_placement(p_WS_start: np.ndarray, quat_pelvis_start: np.ndarray,
     return RigidTransform(R_turn, p)
 
 
+@dataclass(frozen=True)
+class SkeletonView:
+    """How the operator's skeleton is drawn beside the robot: the segment
+    origins p_WS scaled by `scale` about the ground at `ground_z` [m] (the
+    motion's world), then turned and moved by skeleton_placement so that the
+    start pelvis (p_WPelvis_start [m], quat_WPelvis_start (w, x, y, z))
+    stands at offset_W [m] facing +x; without a start (live), the first
+    frame drawn is the start. The run log keeps it as the metadata record
+    `skeleton` (to_metadata / from_metadata), so that replay.py draws what
+    TeleopVisualizer drew."""
+
+    scale: float
+    ground_z: float = 0.0
+    offset_W: tuple = (0.0, 0.75, 0.0)
+    p_WPelvis_start: Optional[tuple] = None
+    quat_WPelvis_start: Optional[tuple] = None
+
+    @staticmethod
+    def make(config: TeleopVisualizerConfig, start: Optional[HumanFrame] = None,
+             ground_z: float = 0.0, scale: float = 0.55) -> "SkeletonView":
+        """config.scale when > 0, else `scale` (the robot's base height over
+        the operator's pelvis height); start: the operator's start frame
+        (None: the first frame drawn)."""
+        p = q = None
+        if start is not None:
+            p = tuple(float(v) for v in np.asarray(start.p_WS, dtype=float)[0])
+            q = tuple(float(v) for v in np.asarray(start.quat_WS, dtype=float)[0])
+        return SkeletonView(float(config.scale if config.scale > 0 else scale), float(ground_z),
+                            tuple(float(v) for v in config.offset_W), p, q)
+
+    def placement(self, p_WS: np.ndarray, quat_WPelvis: np.ndarray) -> RigidTransform:
+        """skeleton_placement of the start, or of this frame without one."""
+        if self.p_WPelvis_start is not None:
+            p_WS = np.asarray(self.p_WPelvis_start, dtype=float)[None, :]
+            quat_WPelvis = np.asarray(self.quat_WPelvis_start, dtype=float)
+        return skeleton_placement(p_WS, quat_WPelvis, self.ground_z, self.scale, self.offset_W)
+
+    def points(self, X_placement: RigidTransform, p_WS: np.ndarray) -> np.ndarray:
+        """(23, 3) where the segment origins p_WS (23, 3) [m] are drawn [m]."""
+        R = X_placement.rotation().matrix()
+        return (R @ (self.scale * (p_WS - [0, 0, self.ground_z])).T).T + X_placement.translation()
+
+    def to_metadata(self) -> dict[str, str]:
+        return {k: json.dumps(v) for k, v in dataclasses.asdict(self).items()}
+
+    @staticmethod
+    def from_metadata(data: dict) -> "SkeletonView":
+        values = {k: json.loads(v) for k, v in data.items()
+                  if k in {f.name for f in dataclasses.fields(SkeletonView)}}
+        for k in ("offset_W", "p_WPelvis_start", "quat_WPelvis_start"):
+            if values.get(k) is not None:
+                values[k] = tuple(values[k])
+        return SkeletonView(**values)
+
+
+class SkeletonDrawer:
+    """Draws the skeleton of a SkeletonView into `meshcat`: a sphere per
+    segment origin at `{ROOT}/human/joint/<segment>`, a bone per joint at
+    `{ROOT}/human/bone/<parent>-<child>` (its length the first frame's), with
+    SetTransform(..., time_in_recording) so that it lands in a recording.
+    TeleopVisualizer calls it during a run, replay.py on the logged
+    segments."""
+
+    def __init__(self, meshcat: Meshcat, view: SkeletonView) -> None:
+        self._meshcat = meshcat
+        self.view = view
+        self.X_placement: Optional[RigidTransform] = None
+        if view.p_WPelvis_start is not None:
+            self.X_placement = view.placement(None, None)
+        self._objects_made = False
+        self._bone_len: dict[str, float] = {}
+
+    def make_objects(self) -> None:
+        m, r = self._meshcat, _JOINT_RADIUS * self.view.scale / 0.55
+        for name in SEGMENT_INDEX:
+            m.SetObject(f"{ROOT}/human/joint/{name}", Sphere(r), MARKER_COLOURS["skeleton"])
+        self._objects_made = True
+
+    def draw(self, p_WS: np.ndarray, quat_WPelvis: np.ndarray, t: float) -> None:
+        """The operator with segment origins p_WS (23, 3) [m] and pelvis
+        orientation quat_WPelvis (4,) at time t [s]."""
+        if not self._objects_made:
+            self.make_objects()
+        if self.X_placement is None:
+            self.X_placement = self.view.placement(p_WS, quat_WPelvis)
+        p = self.view.points(self.X_placement, p_WS)
+        m = self._meshcat
+        for name, i in SEGMENT_INDEX.items():
+            m.SetTransform(f"{ROOT}/human/joint/{name}", RigidTransform(p[i]),
+                           time_in_recording=t)
+        for parent, child in JOINT_SEGMENTS:
+            a, b = p[SEGMENT_INDEX[parent]], p[SEGMENT_INDEX[child]]
+            d = b - a
+            length = float(np.linalg.norm(d))
+            path = f"{ROOT}/human/bone/{parent}-{child}"
+            if length < 1e-6:
+                continue
+            if path not in self._bone_len:
+                m.SetObject(path, Cylinder(_BONE_RADIUS * self.view.scale / 0.55, length),
+                            MARKER_COLOURS["bone"])
+                self._bone_len[path] = length
+            z = d / length
+            Rb = RotationMatrix.MakeFromOneVector(z, 2)
+            m.SetTransform(path, RigidTransform(Rb, (a + b) / 2), time_in_recording=t)
+
+
 class TeleopVisualizer(LeafSystem):
     """Inputs (all optional to connect except human_frame): `human_frame`
     (abstract HumanFrame), `p_WCoM_desired` (2), `p_WCoM_corrected` (2),
@@ -82,19 +192,13 @@ class TeleopVisualizer(LeafSystem):
     (abstract Optional[SupportPolygon])."""
 
     def __init__(self, meshcat: Meshcat, config: TeleopVisualizerConfig,
-                 *, human_start: Optional[HumanFrame] = None, ground_z: float = 0.0,
-                 scale: float = 0.55):
+                 *, skeleton: Optional[SkeletonView] = None):
         super().__init__()
         self.set_name("teleop_visualizer")
         self._meshcat = meshcat
         self._cfg = config
-        self._scale = config.scale if config.scale > 0 else scale
-        self._ground_z = ground_z
-        self._X_placement: Optional[RigidTransform] = None
-        if human_start is not None:
-            self._X_placement = skeleton_placement(
-                human_start.p_WS, human_start.quat_WS[0], ground_z, self._scale,
-                config.offset_W)
+        self.skeleton = SkeletonDrawer(meshcat, skeleton if skeleton is not None
+                                       else SkeletonView.make(config))
         self._human = self.DeclareAbstractInputPort("human_frame", Value[object](None))
         self._vec_inputs = {
             name: self.DeclareVectorInputPort(name, n)
@@ -110,9 +214,7 @@ class TeleopVisualizer(LeafSystem):
     def _make_objects(self):
         m = self._meshcat
         if self._cfg.show_skeleton:
-            for name in SEGMENT_INDEX:
-                m.SetObject(f"{ROOT}/human/joint/{name}", Sphere(_JOINT_RADIUS * self._scale / 0.55),
-                            MARKER_COLOURS["skeleton"])
+            self.skeleton.make_objects()
         if self._cfg.show_markers:
             for name in ("com_desired", "com_corrected", "com_measured", "zmp"):
                 m.SetObject(f"{ROOT}/markers/{name}", Sphere(0.012), MARKER_COLOURS[name])
@@ -125,7 +227,7 @@ class TeleopVisualizer(LeafSystem):
         m = self._meshcat
         frame = self._human.Eval(context) if self._human.HasValue(context) else None
         if self._cfg.show_skeleton and isinstance(frame, HumanFrame) and frame.is_finite():
-            self._draw_skeleton(frame, t)
+            self.skeleton.draw(frame.p_WS, frame.quat_WS[0], t)
         if not self._cfg.show_markers:
             return
         z = 0.002
@@ -153,31 +255,3 @@ class TeleopVisualizer(LeafSystem):
                     pts = np.vstack([loop.T, np.full((1, len(loop)), z)])
                     m.SetLine(f"{ROOT}/markers/support_polygon", pts, 3.0, MARKER_COLOURS["polygon"])
                     self._last_poly_vertices = V.copy()
-
-    def _draw_skeleton(self, frame: HumanFrame, t: float):
-        if self._X_placement is None:
-            self._X_placement = skeleton_placement(
-                frame.p_WS, frame.quat_WS[0], self._ground_z, self._scale, self._cfg.offset_W)
-        X = self._X_placement
-        R = X.rotation().matrix()
-        p = (R @ (self._scale * (frame.p_WS - [0, 0, self._ground_z])).T).T + X.translation()
-        m = self._meshcat
-        for name, i in SEGMENT_INDEX.items():
-            m.SetTransform(f"{ROOT}/human/joint/{name}", RigidTransform(p[i]),
-                           time_in_recording=t)
-        for parent, child in JOINT_SEGMENTS:
-            a, b = p[SEGMENT_INDEX[parent]], p[SEGMENT_INDEX[child]]
-            d = b - a
-            length = float(np.linalg.norm(d))
-            path = f"{ROOT}/human/bone/{parent}-{child}"
-            if length < 1e-6:
-                continue
-            if not hasattr(self, "_bone_len"):
-                self._bone_len = {}
-            if path not in self._bone_len:
-                m.SetObject(path, Cylinder(_BONE_RADIUS * self._scale / 0.55, length),
-                            MARKER_COLOURS["bone"])
-                self._bone_len[path] = length
-            z = d / length
-            Rb = RotationMatrix.MakeFromOneVector(z, 2)
-            m.SetTransform(path, RigidTransform(Rb, (a + b) / 2), time_in_recording=t)

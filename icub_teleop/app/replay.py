@@ -1,18 +1,21 @@
-"""replay.html: a self-contained Meshcat recording of the robot, made after
-the run from its log, so that a run of any length keeps nothing of it in
-memory and writes an HTML a browser opens.
+"""replay.html: a self-contained Meshcat recording of the robot and of the
+operator beside it, made after the run from its log, so that a run of any
+length keeps nothing of it in memory and writes an HTML a browser opens.
 
 `replay_html(t, q, robot, fps)` animates configurations q (K, nq) at times t
 [s]; `replay_html_from_log(run_dir, ...)` takes them from a run's log (the
-`plant_state` signal's positions, and the CoM and ZMP markers of the
+`plant_state` signal's positions, the CoM and ZMP markers of the
 TeleopVisualizer: desired, corrected, measured CoM and the measured CoM's
-LIPM ZMP) over a window [start, end] [s] at `fps`
-frames per second (default: the scenario's visualization rate; the run's
-last `log.replay_max_s` seconds); `icub-teleop replay-html RUN [--start S]
-[--end S] [--fps F]` writes one for any window of a log.
+LIPM ZMP, and the operator's skeleton from `human_segments`, drawn by
+TeleopVisualizer's SkeletonDrawer with the log's `skeleton` metadata) over a
+window [start, end] [s] at `fps` frames per second (default: the scenario's
+visualization rate; the run's last `log.replay_max_s` seconds);
+`icub-teleop replay-html RUN [--start S] [--end S] [--fps F]` writes one for
+any window of a log.
 """
 
 import copy
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Optional
 
@@ -28,12 +31,17 @@ from ..balance.monitor import SLICES as BAL
 from ..errors import RunFolderError, UsageError
 from ..robot.icub import load_robot_config
 from ..robot.station import AddKinematicStation
-from .meshcat_viz import MARKER_COLOURS, ROOT, offline_meshcat, set_default_camera
+from .human_segments import split_segment_rows
+from .meshcat_viz import (MARKER_COLOURS, ROOT, SkeletonDrawer, SkeletonView, offline_meshcat,
+                          set_default_camera)
 from .run_folder import atomic_write_bytes
-from .run_log import load_run
+from .run_log import LOG_FILE, load_run, read_run_metadata
 from .scenario import Scenario, load_scenario
 
-__all__ = ["cli_replay_html", "replay_html", "replay_html_from_log", "replay_window"]
+__all__ = ["SKELETON_METADATA", "Skeleton", "cli_replay_html", "replay_html",
+           "replay_html_from_log", "replay_window"]
+
+SKELETON_METADATA = "skeleton"  # the run log's metadata record of the SkeletonView
 
 
 # markers drawn from the log (TeleopVisualizer's names and colours): signal,
@@ -55,13 +63,57 @@ def _markers(signals: dict, a: float, b: float) -> dict:
     return out
 
 
+@dataclass
+class Skeleton:
+    """The operator's logged segments over a replay's window: t (K,) [s],
+    p_WS (K, 23, 3) [m], quat_WPelvis (K, 4), drawn as `view` says (a live
+    run's view, which has no start, starts at the log's first finite
+    sample, the first frame TeleopVisualizer drew)."""
+
+    t: np.ndarray
+    p_WS: np.ndarray
+    quat_WPelvis: np.ndarray
+    view: SkeletonView
+
+
+def _skeleton(signals: dict, metadata: dict, a: float, b: float) -> Optional[Skeleton]:
+    """The skeleton the log holds over [a, b] (None: no human_segments or
+    no skeleton metadata)."""
+    if "human_segments" not in signals or SKELETON_METADATA not in metadata:
+        return None
+    t_all = signals["human_segments.t"]
+    p_all, quat_all = split_segment_rows(signals["human_segments"])
+    view = SkeletonView.from_metadata(metadata[SKELETON_METADATA])
+    finite = np.isfinite(p_all).all(axis=(1, 2)) & np.isfinite(quat_all).all(axis=1)
+    if not finite.any():
+        return None
+    if view.p_WPelvis_start is None:  # live: the first frame drawn is the start
+        j = int(np.argmax(finite))
+        view = replace(view, p_WPelvis_start=tuple(p_all[j, 0]),
+                       quat_WPelvis_start=tuple(quat_all[j]))
+    sel = (t_all >= a - 1e-12) & (t_all <= b + 1e-12) & finite
+    return Skeleton(t_all[sel], p_all[sel], quat_all[sel], view)
+
+
+def _frames(tm: np.ndarray, t0: float, fps: float):
+    """(recording frame k, index of the last sample at or before its time)
+    for every frame of the recording a sample of times tm [s] lands on."""
+    frames = np.unique(np.clip(np.rint((tm - t0) * fps).astype(int), 0, None))
+    for k in frames:
+        j = int(np.searchsorted(tm - t0, k / fps + 1e-9, side="right")) - 1
+        if j >= 0:
+            yield int(k), j
+
+
 def replay_html(t: np.ndarray, q: np.ndarray, robot: str, fps: float,
-                markers: Optional[dict] = None) -> Optional[str]:
+                markers: Optional[dict] = None,
+                skeleton: Optional[Skeleton] = None) -> Optional[str]:
     """A self-contained Meshcat recording (HTML) of the robot `robot`
     following configurations q (K, nq) at times t (K,) [s], published at
     `fps` frames per second; the recording's time 0 is t[0]. markers: name
     -> (t, p (K, 2) [m]) ground-plane points drawn as TeleopVisualizer's
-    markers. None without Meshcat."""
+    markers; skeleton: the operator drawn beside the robot (SkeletonDrawer).
+    None without Meshcat."""
     meshcat = offline_meshcat()
     if meshcat is None:
         return None
@@ -85,12 +137,14 @@ def replay_html(t: np.ndarray, q: np.ndarray, robot: str, fps: float,
     for name, (tm, p) in (markers or {}).items():
         path = f"{ROOT}/markers/{name}"
         meshcat.SetObject(path, Sphere(0.012), MARKER_COLOURS[name])
-        frames = np.unique(np.clip(np.rint((tm - t0) * fps).astype(int), 0, None))
-        for k in frames:  # the last sample at or before each frame's time
-            j = int(np.searchsorted(tm - t0, k / fps + 1e-9, side="right")) - 1
-            if j >= 0 and np.all(np.isfinite(p[j])):
+        for k, j in _frames(tm, t0, fps):  # the last sample at or before each frame's time
+            if np.all(np.isfinite(p[j])):
                 meshcat.SetTransform(path, RigidTransform([p[j][0], p[j][1], 0.002]),
                                      time_in_recording=k / fps)
+    if skeleton is not None and skeleton.t.size:
+        drawer = SkeletonDrawer(meshcat, skeleton.view)
+        for k, j in _frames(skeleton.t, t0, fps):
+            drawer.draw(skeleton.p_WS[j], skeleton.quat_WPelvis[j], k / fps)
     viz.StopRecording()
     viz.PublishRecording()
     return meshcat.StaticHtml()
@@ -126,12 +180,17 @@ def replay_html_from_log(run_dir, scenario: Optional[Scenario] = None, *,
                          ) -> Optional[str]:
     """replay.html of a run folder's log over [start, end] [s] (default the
     last scenario.log.replay_max_s seconds) at fps (default the scenario's
-    visualization rate). signals: the run's plant_state already loaded."""
+    visualization rate). signals: the run's signals already loaded (its
+    plant_state, markers and human_segments). The skeleton is drawn when
+    the log has human_segments and its `skeleton` metadata (and the
+    scenario's visualizer.show_skeleton)."""
     run_dir = Path(run_dir)
     scenario = scenario if scenario is not None else _scenario_of(run_dir)
     if signals is None or "plant_state" not in signals:
         signals = load_run(run_dir, names=["plant_state", "balance", "com_desired",
-                                           "com_corrected"])
+                                           "com_corrected", "human_segments"])
+    log = run_dir / LOG_FILE
+    metadata = read_run_metadata(log) if log.is_file() else {}
     if "plant_state" not in signals or signals["plant_state.t"].size == 0:
         raise RunFolderError(f"{run_dir}: the log has no plant_state samples")
     t_all = signals["plant_state.t"]
@@ -143,7 +202,9 @@ def replay_html_from_log(run_dir, scenario: Optional[Scenario] = None, *,
     sel = (t_all >= a - 1e-12) & (t_all <= b + 1e-12)
     nq = int(round(signals["plant_state"].shape[0] + 1) // 2)  # [q (nq), v (nq - 1)]
     q = signals["plant_state"][:nq, sel].T
-    return replay_html(t_all[sel], q, scenario.robot, fps, markers=_markers(signals, a, b))
+    skeleton = _skeleton(signals, metadata, a, b) if scenario.visualizer.show_skeleton else None
+    return replay_html(t_all[sel], q, scenario.robot, fps, markers=_markers(signals, a, b),
+                       skeleton=skeleton)
 
 
 def cli_replay_html(args) -> int:

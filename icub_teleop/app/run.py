@@ -47,7 +47,7 @@ from .kinematic import run_kinematic
 from .endings import (EXIT_COMPLETED, EXIT_FAILED, EXIT_FELL, Stopped, exit_code_for_signal,
                       install_stop_handlers, restore_handlers, signal_name, signals_held)
 from .plots import make_plots
-from .replay import replay_html_from_log
+from .replay import SKELETON_METADATA, replay_html_from_log
 from .run_log import LOG_FILE, RunLogWriter, drain_loggers, read_run_log, run_metadata
 from .run_folder import atomic_write_bytes, atomic_write_json, atomic_write_npz, default_run_dir
 from .scenario import Scenario, load_scenario, load_scenario_motion
@@ -122,6 +122,8 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
                                built.teleop.controller if built.teleop is not None else None)
         for name, logger in built.loggers.items():
             writer.add_signal(name, logger.get_input_port().size(), fields.get(name))
+        if built.skeleton is not None:
+            writer.add_metadata(SKELETON_METADATA, built.skeleton.to_metadata())
         simulator = Simulator(built.diagram)
         ApplySimulatorConfig(scenario.simulator_config, simulator)
         if built.simulator_monitor is not None:

@@ -65,7 +65,7 @@ from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from ..errors import RunFolderError
 
 __all__ = ["LOG_FILE", "RunLog", "RunLogWriter", "SignalFields", "drain_loggers", "load_run",
-           "read_run_log", "write_signals"]
+           "read_run_log", "read_run_metadata", "write_signals"]
 
 LOG_FILE = "log.mcap"
 _MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
@@ -548,6 +548,23 @@ def read_run_log(path: Path, names: Optional[Iterable[str]] = None) -> RunLog:
     out.t_end_s = t_end
     if not out.complete:
         out.complete = _has_footer(path)
+    return out
+
+
+def read_run_metadata(path: Path) -> dict[str, dict]:
+    """The metadata records of a log.mcap by name, without decompressing
+    its chunks (up to a truncated tail, as read_run_log)."""
+    out: dict = {}
+    with open(path, "rb") as f:
+        reader = StreamReader(f, skip_magic=False, emit_chunks=True, record_size_limit=None)
+        try:
+            for record in reader.records:
+                if isinstance(record, Metadata):
+                    out[record.name] = dict(record.metadata)
+                elif isinstance(record, DataEnd):
+                    break
+        except (McapError, EOFError, ValueError, OSError, struct.error):
+            pass
     return out
 
 

@@ -6,6 +6,7 @@ from typing import Optional
 
 from ..balance.monitor import SLICES as BALANCE_SLICES
 from ..robot.icub import JOINT_NAMES
+from .human_segments import segment_fields
 from .run_log import SignalFields
 from .stage_stamps import STAMP_NAMES, STAMP_UNITS
 
@@ -94,6 +95,7 @@ def signal_fields(plant=None, controller=None) -> dict[str, SignalFields]:
         "zmp_polygon": _polygon(16),
         "contact_mode": SignalFields(["contact_mode"], [""]),
         "stage_stamps": SignalFields(list(STAMP_NAMES), list(STAMP_UNITS)),
+        "human_segments": segment_fields(),
     }
     fields = _plant_state(plant) if plant is not None else None
     if fields is not None:
