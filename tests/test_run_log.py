@@ -75,7 +75,10 @@ def test_load_run_round_trips_every_signal_of_a_short_run(tmp_path):
         data = np.concatenate([p[1] for p in parts], axis=1)
         assert _same(log.signals[name], data), name
         assert _same(log.signals[f"{name}.t"], t), name
-        assert t[0] == 0.0 and t[-1] == pytest.approx(0.6)
+        # every signal at the log period, the operator's segments at the
+        # skeleton's (1/32 s: the last sample before 0.6 s at 0.59375 s)
+        assert t[0] == 0.0 and t[-1] == pytest.approx(
+            19 * sc.visualizer.period_s if name == "human_segments" else 0.6)
     assert log.fields["plant_state"].units[7:9] == ["rad", "rad"]
     assert log.fields["balance"].names[:2] == ["p_WCoP_x", "p_WCoP_y"]
     assert load_run(tmp_path).keys() == log.signals.keys()
