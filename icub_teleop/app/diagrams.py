@@ -49,7 +49,7 @@ from ..motion.model import HumanMotion
 from ..motion.source import MvnSource
 from ..paths import diagrams_dir, installed
 from ..retargeting.mapper import RetargetingMapper
-from ..retargeting.targets import RobotTargets
+from ..retargeting.targets import RobotTargets, start_frame
 from ..robot.icub import load_robot_config
 from ..robot.kinematic_robot import KinematicRobot
 from ..robot.station import AddIcubStation, AddKinematicStation, Station, desired_state_for
@@ -352,8 +352,9 @@ def skeleton_view(scenario: Scenario, motion: Optional[HumanMotion],
     default scale)."""
     if motion is None:
         return SkeletonView.make(scenario.visualizer)
-    return SkeletonView.make(scenario.visualizer, motion.start_frame(), motion.ground_z,
-                             targets.base_height / motion.pelvis_height())
+    return SkeletonView.make(scenario.visualizer,
+                             start_frame(motion, scenario.retargeting.human_start),
+                             motion.ground_z, targets.base_height / motion.pelvis_height())
 
 
 def MakeDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None, *,

@@ -81,20 +81,22 @@ from .smoother import (
     smootherstep,
     smootherstep_slope,
 )
-from .targets import HUMAN_START_MODES, HumanStart, RobotTargets
+from .targets import (CALIBRATION_TOLERANCES, HUMAN_START_MODES, HumanStart, RobotTargets,
+                      calibration_problem, start_frame)
 
 __all__ = [
-    "AXES", "BLEND", "CONTACT_MODE_NAMES", "DOUBLE_SUPPORT", "HOLD", "HUMAN_START_MODES",
+    "AXES", "BLEND", "CALIBRATION_TOLERANCES", "CONTACT_MODE_NAMES", "DOUBLE_SUPPORT", "HOLD", "HUMAN_START_MODES",
     "LEFT_SUPPORT", "NUM_HUMAN_Q", "ORTHOGONAL_REFERENCES", "REJECTION_REASONS",
     "RIGHT_SUPPORT", "SMOOTHER_MODE_NAMES", "TRACK", "WAIT",
     "BaseConfig", "BaseMap", "ComConfig", "ComMap", "CommandedReferences", "ContactConfig",
     "ContactState", "HumanStart", "JointMap", "JointMapConfig", "JointMapEntry", "JointSource",
     "MapperTick", "ReferenceSmoother", "Retargeter", "RetargetingConfig", "RetargetingMapper",
     "RetargetingOutput", "RetargetingState", "RobotTargets", "SampleChecks", "SmootherState",
-    "coast", "com_offset", "com_orthogonal_displacement", "foot_heights", "foot_lift",
+    "calibration_problem", "coast", "com_offset", "com_orthogonal_displacement", "foot_heights", "foot_lift",
     "foot_points", "forward_normal", "frame_problem", "heading_rotation", "human_com_range",
     "line_extent_in_polygon", "load_joint_map", "load_retargeting_config", "map_joints",
     "map_orthogonal_displacement", "map_orthogonal_displacement_from_start",
     "point_on_feet_line", "retarget_motion", "sample_interval", "sample_problem",
-    "smootherstep", "smootherstep_slope", "step_problem", "update_contact", "wrap_angle",
+    "smootherstep", "smootherstep_slope", "start_frame", "step_problem", "update_contact",
+    "wrap_angle",
 ]

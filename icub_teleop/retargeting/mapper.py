@@ -46,7 +46,9 @@ coasting to rest while its rate ramps to zero over `rate_decay_s`); when
 good samples return, or after rejected ones, they blend back in over
 `blend_s` (slower if the joint speed limits require). Nothing jumps. A live
 mapper (no human start given) also blends its first sample in and scales
-the rates by the measured stream-to-simulation clock ratio.
+the rates by the measured stream-to-simulation clock ratio; a recording's
+first sample blends in too when its references are not the start
+posture's (a start that is not the first frame: targets.py).
 
 The states (the Retargeter's RetargetingState and the SmootherState,
 abstract) are updated by `MapperTick.tick` (map the new samples in order,
@@ -69,7 +71,7 @@ from ..motion.model import HumanMotion
 from .checks import REJECTION_REASONS
 from .joint_map import NUM_HUMAN_Q, JointMap
 from .retargeter import Retargeter, RetargetingConfig, RetargetingState
-from .smoother import ReferenceSmoother, SmootherState
+from .smoother import WAIT, ReferenceSmoother, SmootherState
 from .targets import HumanStart, RobotTargets
 
 __all__ = ["MapperTick", "RetargetingMapper", "STATUS_FRAMES_MAPPED", "STATUS_FRAMES_REJECTED",
@@ -82,6 +84,19 @@ STATUS_STARTED = 2
 # input_status layout
 INPUT_MODE, INPUT_HELD_WEIGHT, INPUT_SINCE_GOOD_S, INPUT_HOLDS, INPUT_BLENDS = range(5)
 INPUT_STATUS_SIZE = 5
+
+
+# first references of a recording this close to the start posture's are
+# taken at once; farther, they blend in as a live start's [rad, m]
+START_BLEND_TOL = 1e-6
+
+
+def _off_start(out, refs) -> bool:
+    """Whether the retargeter's output (RetargetingOutput) is farther than
+    START_BLEND_TOL from the references `refs` (CommandedReferences)."""
+    return bool(np.max(np.abs(out.q_desired - refs.q_desired)) > START_BLEND_TOL
+                or np.max(np.abs(out.p_WCoM_desired - refs.p_WCoM_desired)) > START_BLEND_TOL
+                or np.max(np.abs(out.base_ref - refs.base_ref)) > START_BLEND_TOL)
 
 
 def _human_start(motion: Optional[HumanMotion], config: RetargetingConfig
@@ -101,7 +116,11 @@ class MapperTick:
 
     robot, config, human_start, joint_map: as RetargetingMapper. A live
     mapper (human_start None) blends its first sample in and scales the
-    rates by the measured stream-to-simulation clock ratio.
+    rates by the measured stream-to-simulation clock ratio. A recording's
+    first references are taken at once when they are the start posture's
+    (its start is the first frame, or a calibration in the same pose: to
+    START_BLEND_TOL), else they blend in from the start posture as a live
+    start's.
     """
 
     def __init__(self, robot: RobotTargets, config: Optional[RetargetingConfig] = None,
@@ -109,7 +128,7 @@ class MapperTick:
                  joint_map: Optional[JointMap] = None) -> None:
         self.retargeter = Retargeter(robot, config, joint_map, human_start)
         self.config = cfg = self.retargeter.config
-        live = human_start is None  # a stream: no calibration, its own clock
+        self._live = live = human_start is None  # a stream: no calibration, its own clock
         self.smoother = ReferenceSmoother(robot.q_lower, robot.q_upper, cfg.rate_decay_s,
                                           cfg.blend_s, math.radians(cfg.checks.max_joint_step_deg),
                                           clock_compensation=live, v_limit=robot.v_limit)
@@ -150,10 +169,11 @@ class MapperTick:
                 resumed = True
         t_good = new.good_now if math.isfinite(new.good_now) else -math.inf
         frame_t = float(new.last_good.t) if new.last_good is not None else math.nan
+        blend_first = self._live or (smoother_state.mode == WAIT
+                                     and _off_start(new.output, smoother_state.refs))
         smoothed = self.smoother.tick(smoother_state, now, new.output, t_good,
                                       self.hold_after_s(new), resumed,
-                                      blend_first=self.retargeter.human_start is None,
-                                      frame_t=frame_t)
+                                      blend_first=blend_first, frame_t=frame_t)
         return new, smoothed
 
 

@@ -10,6 +10,17 @@ sample of a live stream (the retargeter makes it with `from_frame`); it
 fixes q_start_H (eq. 2), the pelvis start pose and height (eq. 8-11, alpha
 of eq. 10 from the N-pose pelvis height), the ground and the feet (eq. 4-7,
 contact). A frame that cannot be a start is a `MotionDataError`.
+
+The references are deltas from the start (eq. 2-3, 8): at the start the
+robot's start posture stands for the operator's pose, so the start must be
+a pose the operator holds where the take begins. A recording's calibration
+frame is that pose only when it agrees with the first frame
+(`calibration_problem`: the same ground, the pelvis at the same place and
+heading, every joint angle close); otherwise (an MVNX calibration is the
+body model's reference layout, placed anywhere in the world, its joint
+angles MVN's zeros) the first frame is the start (`start_frame`), as for a
+window of a take (scenario motion.start_s), and the first references are
+the robot's start posture: the replay starts without a jump.
 """
 
 import functools
@@ -27,10 +38,19 @@ from ..robot.start_posture import set_start_posture, sole_centre_S
 from .base import heading_rotation
 from .checks import frame_problem
 from .com import com_orthogonal_displacement, foot_heights, foot_points, forward_normal
+from .numeric import wrap_angle
 
-__all__ = ["HUMAN_START_MODES", "HumanStart", "RobotTargets"]
+__all__ = ["CALIBRATION_TOLERANCES", "HUMAN_START_MODES", "HumanStart", "RobotTargets",
+           "calibration_problem", "start_frame"]
 
 HUMAN_START_MODES = ("calibration", "first_frame")
+
+# How far a calibration frame may be from a take's first frame and still be
+# the operator's start pose there: ground [m], pelvis horizontal position
+# [m], pelvis height above the ground [m], pelvis heading [deg], any joint
+# angle [deg].
+CALIBRATION_TOLERANCES = {"ground_m": 0.05, "pelvis_offset_m": 0.25, "pelvis_height_m": 0.10,
+                          "heading_deg": 20.0, "joint_deg": 30.0}
 
 _FOOT = (SEGMENT_INDEX["LeftFoot"], SEGMENT_INDEX["RightFoot"])
 _PELVIS = SEGMENT_INDEX["Pelvis"]
@@ -86,6 +106,55 @@ class RobotTargets:
             support=polygon.convex_hull(np.array(corners)[:, :2]),
             p_WCoM_start=plant.CalcCenterOfMassPositionInWorld(ctx),
             ground_z=float(np.mean(soles[:, 2])), v_limit=icub.v_limit.copy())
+
+
+def _heading_deg(quat_WPelvis: np.ndarray) -> float:
+    R = quat_to_matrix(np.asarray(quat_WPelvis, dtype=float), normalize=True)
+    return math.degrees(math.atan2(R[1, 0], R[0, 0]))
+
+
+def calibration_problem(motion: HumanMotion) -> Optional[str]:
+    """Why the motion's calibration frame is not the operator's pose where
+    the take begins (None: it is, or there is none with joint angles): its
+    ground, pelvis position, height or heading, or a joint angle, farther
+    from the first frame's than CALIBRATION_TOLERANCES."""
+    cal = motion.start_frame()
+    if cal.index >= 0:  # no calibration with joint angles: the first frame already
+        return None
+    first = motion.frame(0)
+    tol = CALIBRATION_TOLERANCES
+    p_c, p_f = np.asarray(cal.p_WS, dtype=float), np.asarray(first.p_WS, dtype=float)
+    g_c, g_f = float(np.min(foot_heights(p_c))), float(np.min(foot_heights(p_f)))
+    checks = (
+        ("ground", abs(g_c - g_f), tol["ground_m"], "m"),
+        ("pelvis position", float(np.linalg.norm(p_c[_PELVIS, :2] - p_f[_PELVIS, :2])),
+         tol["pelvis_offset_m"], "m"),
+        ("pelvis height", abs((p_c[_PELVIS, 2] - g_c) - (p_f[_PELVIS, 2] - g_f)),
+         tol["pelvis_height_m"], "m"),
+        ("pelvis heading", abs(math.degrees(float(wrap_angle(math.radians(
+            _heading_deg(cal.quat_WS[_PELVIS]) - _heading_deg(first.quat_WS[_PELVIS])))))),
+         tol["heading_deg"], "deg"),
+        ("joint angle", float(np.degrees(np.max(np.abs(wrap_angle(
+            np.asarray(first.joint_angles) - np.asarray(cal.joint_angles)))))),
+         tol["joint_deg"], "deg"),
+    )
+    for what, d, limit, unit in checks:
+        if not d <= limit:
+            return f"the calibration's {what} is {d:.3g} {unit} from the first frame's"
+    return None
+
+
+def start_frame(motion: HumanMotion, human_start: str = "calibration") -> HumanFrame:
+    """The frame a recording's start is made of: human_start "calibration":
+    motion.start_frame() (the calibration frame when it has joint angles)
+    when calibration_problem finds none, else the first frame;
+    "first_frame": the first frame."""
+    if human_start not in HUMAN_START_MODES:
+        raise ConfigError(f"human_start must be one of {HUMAN_START_MODES}, "
+                          f"got {human_start!r}")
+    if human_start == "calibration" and calibration_problem(motion) is None:
+        return motion.start_frame()
+    return motion.frame(0)
 
 
 @dataclass(frozen=True)
@@ -144,14 +213,15 @@ class HumanStart:
 
     @staticmethod
     def from_motion(motion: HumanMotion, human_start: str = "calibration") -> "HumanStart":
-        """human_start "calibration": motion.start_frame() (the calibration
-        frame if it has joint angles, else the first frame); "first_frame":
-        motion.frame(0). Either way alpha uses motion.pelvis_height()."""
-        if human_start not in HUMAN_START_MODES:
-            raise ConfigError(f"human_start must be one of {HUMAN_START_MODES}, "
-                              f"got {human_start!r}")
-        frame = motion.start_frame() if human_start == "calibration" else motion.frame(0)
-        kind = ("calibration" if frame.index < 0 else "first frame")
+        """The start of `start_frame(motion, human_start)`: human_start
+        "calibration": the calibration frame if it has joint angles and is
+        the operator's pose at the first frame (calibration_problem), else
+        the first frame; "first_frame": motion.frame(0). Either way alpha
+        uses motion.pelvis_height()."""
+        frame = start_frame(motion, human_start)
+        kind = "calibration" if frame.index < 0 else "first frame"
+        if frame.index >= 0 and human_start == "calibration" and motion.start_frame().index < 0:
+            kind = f"first frame: {calibration_problem(motion)}"
         return HumanStart.from_frame(frame, pelvis_height=motion.pelvis_height(),
                                      ground_z=motion.ground_z,
                                      source=f"{motion.source} ({kind})")
