@@ -14,7 +14,8 @@
 # Every sign is proven against today's URDF by tests/test_retargeting_directions.py:
 # a single-joint human motion (synthetic skeleton FK) must move the robot (plant FK
 # at the start posture) the same way in the world, and flipping any sign below makes
-# a case fail (test_every_sign_of_the_map_is_tested).
+# a case fail (test_every_sign_of_the_map_is_tested); the leg signs also from a half
+# squat (test_every_leg_sign_is_tested_from_a_half_squat).
 #
 # The torso, neck, shoulder, elbow and leg entries are those of the reference map
 # of ../shared/DESIGN.md §5 (the original Inria code), hip_roll included (its URDF

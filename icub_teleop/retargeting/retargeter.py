@@ -67,7 +67,8 @@ class RetargetingConfig:
     of the mapper that runs it (mapper.py, smoother.py).
 
     human_start: "calibration" (q_start_H from the motion's calibration frame
-      when it carries joint angles, else its first frame) or "first_frame"
+      when it carries joint angles and is the operator's pose where the take
+      begins, else its first frame: targets.start_frame) or "first_frame"
       (the first frame the mapper receives). Live streams have no
       calibration: the first received frame is the start either way.
     period_s: update period [s].

@@ -19,8 +19,11 @@ frame is that pose only when it agrees with the first frame
 heading, every joint angle close); otherwise (an MVNX calibration is the
 body model's reference layout, placed anywhere in the world, its joint
 angles MVN's zeros) the first frame is the start (`start_frame`), as for a
-window of a take (scenario motion.start_s), and the first references are
-the robot's start posture: the replay starts without a jump.
+window of a take (scenario motion.start_s): the first joint, base and
+feet references are then the robot's start posture's. What still differs
+at the first sample (the CoM's place along the feet line, eq. 4-5, is not a
+delta) blends in from the start posture (mapper.py): a replay starts
+without a jump.
 """
 
 import functools
