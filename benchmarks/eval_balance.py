@@ -81,6 +81,7 @@ def scenario_for(take: str, overrides: dict, tail_s: float) -> tuple[Scenario, o
     sc.motion.source = str(shared_data_dir() / "yarp" / name)
     sc.requires_input = False
     sc.log.replay_html = False
+    sc.retargeting.human_start = "calibration"  # a window starts from the take's N-pose
     for k, v in overrides.items():
         _set(sc, k, v)
     sc.validate()

@@ -1,4 +1,4 @@
-"""Closed-loop single-support runs (issue 10) and what every one must show."""
+"""Closed-loop single-support runs and what every one must show."""
 
 import dataclasses
 import json
@@ -79,6 +79,7 @@ def run_window(out: Path, take_dir: Path, start_s: float, tail_s: float = 1.5,
     sc.motion.source = str(take_dir)
     sc.requires_input = False
     sc.log.replay_html = False
+    sc.retargeting.human_start = "calibration"  # the window starts from the take's N-pose
     for path, value in scenario.items():
         obj = sc
         parts = path.split("__")

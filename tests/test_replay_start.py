@@ -62,8 +62,9 @@ def test_an_mvnx_replay_starts_in_the_start_posture_without_a_step(shared_data, 
     sc, motion, res = _replay(path)
     problem = calibration_problem(motion)
     assert problem is not None and "from the first frame's" in problem
-    assert start_frame(motion, "calibration").index == 0
+    assert start_frame(motion, "auto").index == 0
     assert start_frame(motion, "first_frame").index == 0
+    assert start_frame(motion, "calibration").index == -1  # forced: the reference layout
     t = res["t"]
     hold = t <= sc.motion.hold_start_s  # the operator holds the first frame
     q0, com0, base0 = res["q_desired"][0], res["p_WCoM_desired"][0], res["base_ref"][0]

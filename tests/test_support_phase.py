@@ -184,7 +184,7 @@ def test_lift_waits_for_the_com_over_the_stance_sole_then_lands_on_contact():
             assert polygon.signed_distance(P, p) > 0 and mode == 1
         if t < t_lift:
             assert stack == 0 and not np.any(off)
-    assert t_lift - t_stance == pytest.approx(0.1, abs=2 * DT)
+    assert t_lift - t_stance == pytest.approx(r.planner.config.stance_hold_s, abs=2 * DT)
     assert r.s.off[1, 2] == pytest.approx(0.06, abs=1e-3)  # the right sole lifted
     assert r.s.lifts == 1 and r.s.last_delay == pytest.approx(t_lift - 0.2, abs=2 * DT)
     # the CoM reference moves smoothly (no step)

@@ -67,9 +67,11 @@ class RetargetingConfig:
     `retargeting`): the Retargeter's, and the period and hold / blend times
     of the mapper that runs it (mapper.py, smoother.py).
 
-    human_start: "calibration" (q_start_H from the motion's calibration frame
-      when it carries joint angles and is the operator's pose where the take
-      begins, else its first frame: targets.start_frame) or "first_frame"
+    human_start: "auto" (q_start_H from the motion's calibration frame when
+      it carries joint angles and is the operator's pose where the take
+      begins, else its first frame: targets.start_frame), "calibration"
+      (the calibration frame whenever it carries joint angles: a window of
+      a take started mid-motion from the take's N-pose) or "first_frame"
       (the first frame the mapper receives). Live streams have no
       calibration: the first received frame is the start either way.
     period_s: update period [s].
@@ -93,7 +95,7 @@ class RetargetingConfig:
       ContactConfig, SampleChecks.
     """
 
-    human_start: str = "calibration"
+    human_start: str = "auto"
     period_s: float = 0.004
     rate_max_gap_s: float = 0.05  # q_desired_rate only across frames this close [s]
     rate_hold_s: float = 0.03  # no new good sample for this long: hold [s]

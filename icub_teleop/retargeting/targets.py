@@ -46,7 +46,7 @@ from .numeric import wrap_angle
 __all__ = ["CALIBRATION_TOLERANCES", "HUMAN_START_MODES", "HumanStart", "RobotTargets",
            "calibration_problem", "start_frame"]
 
-HUMAN_START_MODES = ("calibration", "first_frame")
+HUMAN_START_MODES = ("auto", "calibration", "first_frame")
 
 # How far a calibration frame may be from a take's first frame and still be
 # the operator's start pose there: ground [m], pelvis horizontal position
@@ -147,15 +147,18 @@ def calibration_problem(motion: HumanMotion) -> Optional[str]:
     return None
 
 
-def start_frame(motion: HumanMotion, human_start: str = "calibration") -> HumanFrame:
-    """The frame a recording's start is made of: human_start "calibration":
+def start_frame(motion: HumanMotion, human_start: str = "auto") -> HumanFrame:
+    """The frame a recording's start is made of: human_start "auto":
     motion.start_frame() (the calibration frame when it has joint angles)
     when calibration_problem finds none, else the first frame;
-    "first_frame": the first frame."""
+    "calibration": motion.start_frame() whatever the first frame is (the
+    user vouches for it: e.g. a window of a take that starts mid-motion,
+    from the take's N-pose); "first_frame": the first frame."""
     if human_start not in HUMAN_START_MODES:
         raise ConfigError(f"human_start must be one of {HUMAN_START_MODES}, "
                           f"got {human_start!r}")
-    if human_start == "calibration" and calibration_problem(motion) is None:
+    if human_start == "calibration" or (human_start == "auto"
+                                        and calibration_problem(motion) is None):
         return motion.start_frame()
     return motion.frame(0)
 
@@ -215,15 +218,16 @@ class HumanStart:
             source=source)
 
     @staticmethod
-    def from_motion(motion: HumanMotion, human_start: str = "calibration") -> "HumanStart":
+    def from_motion(motion: HumanMotion, human_start: str = "auto") -> "HumanStart":
         """The start of `start_frame(motion, human_start)`: human_start
-        "calibration": the calibration frame if it has joint angles and is
-        the operator's pose at the first frame (calibration_problem), else
-        the first frame; "first_frame": motion.frame(0). Either way alpha
-        uses motion.pelvis_height()."""
+        "auto": the calibration frame if it has joint angles and is the
+        operator's pose at the first frame (calibration_problem), else the
+        first frame; "calibration": the calibration frame when it has joint
+        angles; "first_frame": motion.frame(0). Either way alpha uses
+        motion.pelvis_height()."""
         frame = start_frame(motion, human_start)
         kind = "calibration" if frame.index < 0 else "first frame"
-        if frame.index >= 0 and human_start == "calibration" and motion.start_frame().index < 0:
+        if frame.index >= 0 and human_start == "auto" and motion.start_frame().index < 0:
             kind = f"first frame: {calibration_problem(motion)}"
         return HumanStart.from_frame(frame, pelvis_height=motion.pelvis_height(),
                                      ground_z=motion.ground_z,
