@@ -3,7 +3,7 @@
     python -m benchmarks [--out FILE.json] [--only tick,closed_loop,...] [--quick]
                          [--markdown FILE.md]
 
-Runs the benchmarks (issue 8), prints a table and writes a JSON report
+Runs the benchmarks, prints a table and writes a JSON report
 (default logs/bench-<UTC>.json): every figure's median, p10, p90 (p99 where
 a target asks for it) over repeated runs or ticks, and its ratio against its
 baseline measured in the same process and the same run.
@@ -14,6 +14,7 @@ baseline measured in the same process and the same run.
   kinematic    3. kinematic retargeting throughput [frames/s] vs the diagram
   latency      4. datagram -> controller command in live mode vs UDP receive
   scaling      5. tick vs tasks and levels; load time and memory vs length
+  batch        6. `icub-teleop batch`: frames/s and takes/hour, 1 and 2 workers
 
 Benchmarks are scripts, never tests: on this shared machine absolute times
 move with the load, which the report records (loadavg) next to the numbers.
@@ -39,6 +40,7 @@ BENCHMARKS = {
     "kinematic": "benchmarks.bench_kinematic",
     "latency": "benchmarks.bench_latency",
     "scaling": "benchmarks.bench_scaling",
+    "batch": "benchmarks.bench_batch",
 }
 COLUMNS = ("figure", "unit", "median", "p10", "p90", "p99", "baseline", "ratio", "target",
            "met")

@@ -44,7 +44,11 @@ def _scenario(source: str):
 
 
 def fast_path(source: str, repeats: int) -> dict:
-    from icub_teleop.app.kinematic import KinematicSetup, retarget_kinematic, with_periods
+    from icub_teleop.app.kinematic import (
+        KinematicSetup,
+        retarget_kinematic,
+        with_periods,
+    )
     from icub_teleop.motion.load import load_motion
 
     sc = _scenario(source)
@@ -71,9 +75,9 @@ def fast_path(source: str, repeats: int) -> dict:
 
 
 def diagram(source: str, repeats: int) -> dict:
-    from icub_teleop.app.diagrams import MakeTeleopDiagram
     from pydrake.systems.analysis import Simulator
 
+    from icub_teleop.app.diagrams import MakeTeleopDiagram
     from icub_teleop.motion.load import load_motion
 
     sc = _scenario(source)

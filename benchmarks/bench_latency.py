@@ -61,9 +61,9 @@ def live_run(run_s: float, warmup_s: float, latch_lead_s: float | None = None,
     config has it (None: the scenario's); kinematic: no plant (the
     controller integrates its own model), so that the simulation keeps up
     with real time on a loaded machine."""
-    from icub_teleop.app.diagrams import MakeTeleopDiagram
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
+    from icub_teleop.app.diagrams import MakeTeleopDiagram
     from icub_teleop.app.scenario import load_scenario
     from icub_teleop.control.controller import DifferentialIkController
     from icub_teleop.retargeting.mapper import RetargetingMapper

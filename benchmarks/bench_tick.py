@@ -35,7 +35,11 @@ def _stacks() -> dict[str, str]:
 def chain_ticks(stack: str, repeats: int, end_s: float) -> dict:
     """Per-tick stage times [ms] of the fast path at the controller's own
     period (4 ms), pooled over `repeats` runs of the squat."""
-    from icub_teleop.app.kinematic import KinematicSetup, retarget_kinematic, with_periods
+    from icub_teleop.app.kinematic import (
+        KinematicSetup,
+        retarget_kinematic,
+        with_periods,
+    )
     from icub_teleop.app.scenario import load_scenario
     from icub_teleop.motion.synthetic import make_motion
 

@@ -20,7 +20,7 @@ Reports (DIR/soak.json and a markdown table on stdout):
 - replay.html's size (the last log.replay_max_s of the run) and the
   wrap-up's wall time after SIGTERM;
 - the run's summary (completed: false, reason: interrupted (SIGTERM)).
-Targets (issue): RSS growth under 20 MB over the session, a log of at most
+Targets: RSS growth under 20 MB over the session, a log of at most
 1 GB per hour at the default log rate.
 """
 

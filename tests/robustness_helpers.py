@@ -1,4 +1,4 @@
-"""Helpers of the robustness tests (issue 9): live runs against the real
+"""Helpers of the robustness tests: live runs against the real
 `icub-teleop stream` CLI on loopback UDP, and the exact counters a stream
 with injected faults must produce (the same injector run offline on the same
 datagrams, decoded by the same decoder)."""
@@ -85,7 +85,6 @@ def live_run(tmp_path: Path, senders: Sequence[Sequence[str]], *, duration_s: fl
     when the first sample has arrived. The senders must end before the run
     does (finite recordings shorter than duration_s)."""
     from icub_teleop.app.diagrams import MakeTeleopDiagram
-
     from icub_teleop.app.run import run_scenario
     from icub_teleop.app.scenario import load_scenario
 

@@ -37,8 +37,8 @@ VOLATILE = {"run_dir", "wall_s", "realtime_factor", "frames_per_s", "total_wall_
             "controller_tick_ms", "zmp_solve_ms"}
 # signals with a wall-clock row: (name, row)
 TIMER_ROWS = {"zmp_status": 3}
-ISSUE_COLUMNS = ("take", "status", "error", "duration_s", "frames", "fell",
-                 "zmp_inside_fraction", "cop_min_margin_m", "upper_body_rmse_deg", "wall_s")
+REQUIRED_COLUMNS = ("take", "status", "error", "duration_s", "frames", "fell",
+                    "zmp_inside_fraction", "cop_min_margin_m", "upper_body_rmse_deg", "wall_s")
 END_S = 0.5
 
 
@@ -115,7 +115,7 @@ def test_kinematic_batch_on_a_local_cluster(shared_data, tmp_path, capsys):
     rows = _index(out)
     assert [r["take"] for r in rows] == ["N-squat", "N-knee", "andresfr_test_mocap.mvnx",
                                          "cut_short.bvh"]
-    assert set(ISSUE_COLUMNS) <= set(rows[0])
+    assert set(REQUIRED_COLUMNS) <= set(rows[0])
     assert [r["status"] for r in rows] == ["ok", "ok", "ok", "error"]
     assert "MotionDataError" in rows[3]["error"] and "cut_short.bvh" in rows[3]["error"]
     assert f"error: cut_short.bvh: {rows[3]['error']}" in printed

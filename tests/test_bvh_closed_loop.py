@@ -1,12 +1,12 @@
-"""Issue 11, closed loop: the CMU squats (a BVH of the CMU database) on the
+"""Closed loop: the CMU squats (a BVH of the CMU database) on the
 simulated robot."""
 
 import numpy as np
 import pytest
-from icub_teleop.motion.edit import crop_motion
 
 from icub_teleop.app.run import run_scenario
 from icub_teleop.app.scenario import load_scenario
+from icub_teleop.motion.edit import crop_motion
 from icub_teleop.motion.synthetic import make_motion
 
 

@@ -4,7 +4,6 @@ generated block of a markdown document."""
 
 import json
 
-import pytest
 from pydrake.common.yaml import yaml_load_typed
 
 from icub_teleop.app.cli import main, make_parser

@@ -21,7 +21,10 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
-from icub_teleop.control.controller import DifferentialIkController, load_controller_config
+from icub_teleop.control.controller import (
+    DifferentialIkController,
+    load_controller_config,
+)
 from icub_teleop.robot.icub import joint_groups
 from icub_teleop.robot.station import AddIcubStation
 

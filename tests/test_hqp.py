@@ -12,7 +12,13 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram
 from icub_teleop.control.hqp import SOLVERS, HierarchicalQp
 from icub_teleop.control.kinematics import RobotKinematics
 from icub_teleop.control.limits import JointLimits
-from icub_teleop.control.tasks import BaseTask, ComTask, FramePoseTask, JointReference, PostureTask
+from icub_teleop.control.tasks import (
+    BaseTask,
+    ComTask,
+    FramePoseTask,
+    JointReference,
+    PostureTask,
+)
 from icub_teleop.errors import StackSyntaxError
 from icub_teleop.robot.station import MakeKinematicPlant
 

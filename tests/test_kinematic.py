@@ -6,10 +6,9 @@ import json
 
 import numpy as np
 import pytest
-from icub_teleop.app.diagrams import MakeTeleopDiagram
-from icub_teleop.app.scenario import load_scenario_motion
 from pydrake.systems.analysis import Simulator
 
+from icub_teleop.app.diagrams import MakeTeleopDiagram
 from icub_teleop.app.kinematic import (
     KinematicSetup,
     balance_signals,
@@ -18,7 +17,7 @@ from icub_teleop.app.kinematic import (
     with_periods,
 )
 from icub_teleop.app.run import collect_signals, run_scenario
-from icub_teleop.app.scenario import load_scenario
+from icub_teleop.app.scenario import load_scenario, load_scenario_motion
 
 RATE_HZ = 256.0  # 1/256 s is exact in binary: every tick reads the next frame
 T = 1.0 / RATE_HZ

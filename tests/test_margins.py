@@ -9,7 +9,11 @@ import pytest
 from icub_teleop.balance.correction import ZmpCorrection
 from icub_teleop.balance.corrector import ZmpCorrectorConfig
 from icub_teleop.geometry import polygon
-from icub_teleop.retargeting.retargeter import RetargetingConfig, Retargeter, RobotTargets
+from icub_teleop.retargeting.retargeter import (
+    Retargeter,
+    RetargetingConfig,
+    RobotTargets,
+)
 from icub_teleop.robot.icub import load_robot_config
 from icub_teleop.robot.start_posture import load_start_posture
 from icub_teleop.robot.station import MakeKinematicPlant

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
+from test_support_phase import DT, H, Robot
 
 from icub_teleop.balance.support_phase import SupportPhaseConfig, SupportPhaseManager
 from icub_teleop.balance.support_planner import (
@@ -20,7 +21,6 @@ from icub_teleop.balance.support_planner import (
     moderate_step,
 )
 from icub_teleop.robot.station import MakeKinematicPlant
-from test_support_phase import DT, H, Robot
 
 BASE0 = np.array([0.616, 0.0, 0.0, np.pi])
 

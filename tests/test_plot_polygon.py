@@ -5,7 +5,12 @@ first samples before the contact settles."""
 import numpy as np
 import pytest
 
-from icub_teleop.app.plots import com_zmp_figure, polygon_outline, shoelace_area, zmp_figure
+from icub_teleop.app.plots import (
+    com_zmp_figure,
+    polygon_outline,
+    shoelace_area,
+    zmp_figure,
+)
 from icub_teleop.balance.monitor import SLICES, STATE_SIZE
 from icub_teleop.geometry import polygon
 

@@ -124,24 +124,38 @@ def test_single_support_com_feedback_moves_the_sagging_robot_onto_the_reference(
     np.testing.assert_allclose(st.command()[0], st.p_WCoM + st.p_offset)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("source", ["measured_velocity", "measured"])
-def test_on_n_squat_the_measured_state_modes_lose_the_zmp_the_reference_mode_keeps(
-        shared_data, tmp_path, source):
-    """N-squat's first 3 s in closed loop: with the measured state in eq. (13)
-    the robot leaves the support polygon or falls; the reference mode (the
-    default) keeps every measured ZMP sample inside."""
+def _n_squat(shared_data, source: str):
+    """The replay scenario on the whole of N-squat (6 s, the lead-in and a
+    0.5 s tail) with reference_source `source`, no plots."""
     sc = load_scenario("replay")
     sc.motion.source = str(shared_data / "yarp" / "N-squat")
     sc.requires_input = False
     sc.log.replay_html = False
     sc.log.plots = False
-    sc.duration_s = 3.0
-    assert sc.zmp.reference_source == "reference"
-    base = run_scenario(sc, tmp_path / "reference", progress=False)
+    sc.duration_s = 7.0
     sc.zmp.reference_source = source
-    other = run_scenario(sc, tmp_path / source, progress=False)
+    return sc
+
+
+@pytest.fixture(scope="module")
+def n_squat_reference(shared_data, tmp_path_factory):
+    """(summary, balance signals (N, rows)) of N-squat in the default mode."""
+    sc = load_scenario("replay")
+    assert sc.zmp.reference_source == "reference"  # the default
+    out = tmp_path_factory.mktemp("reference")
+    summary = run_scenario(_n_squat(shared_data, "reference"), out, progress=False)
+    return summary, dict(np.load(out / "signals.npz"))["balance"].T
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("source", ["measured_velocity", "measured"])
+def test_on_n_squat_the_measured_state_modes_lose_the_zmp_the_reference_mode_keeps(
+        shared_data, tmp_path, n_squat_reference, source):
+    """N-squat in closed loop: with the measured state in eq. (13) the robot
+    leaves the support polygon or falls; the reference mode (the default)
+    keeps every measured ZMP sample inside, and the CoP inside the soles."""
+    base, b = n_squat_reference
+    other = run_scenario(_n_squat(shared_data, source), tmp_path / source, progress=False)
     assert base["fell"] is False and base["zmp_inside_fraction"] == 1.0
     assert other["fell"] is True or other["zmp_inside_fraction"] < 1.0
-    b = dict(np.load(tmp_path / "reference" / "signals.npz"))["balance"].T
     assert np.all(b[b[:, BAL["num_contacts"]][:, 0] >= 3, BAL["polygon_margin_cop"]] > 0.0)

@@ -16,11 +16,24 @@ import pytest
 from icub_teleop.app.kinematic import retarget_kinematic, with_periods
 from icub_teleop.app.scenario import load_scenario, load_scenario_motion
 from icub_teleop.motion.load import load_motion
-from icub_teleop.motion.model import JOINT_INDEX, NUM_JOINTS, CalibrationFrame, HumanMotion
+from icub_teleop.motion.model import (
+    JOINT_INDEX,
+    NUM_JOINTS,
+    CalibrationFrame,
+    HumanMotion,
+)
 from icub_teleop.motion.synthetic import Skeleton, make_motion
-from icub_teleop.retargeting import (BLEND, TRACK, WAIT, HumanStart, MapperTick,
-                                     RetargetingConfig, RobotTargets, calibration_problem,
-                                     start_frame)
+from icub_teleop.retargeting import (
+    BLEND,
+    TRACK,
+    WAIT,
+    HumanStart,
+    MapperTick,
+    RetargetingConfig,
+    RobotTargets,
+    calibration_problem,
+    start_frame,
+)
 from icub_teleop.robot.icub import JOINT_NAMES, load_robot_config
 from icub_teleop.robot.start_posture import load_start_posture
 from icub_teleop.robot.station import MakeKinematicPlant

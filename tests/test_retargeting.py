@@ -21,6 +21,7 @@ from pydrake.systems.framework import DiagramBuilder
 from icub_teleop.errors import ConfigError, JointMapError, MotionDataError
 from icub_teleop.geometry import polygon
 from icub_teleop.geometry.rotations import matrix_to_quat, rot_y, rot_z
+from icub_teleop.motion.faults import apply_replay_faults
 from icub_teleop.motion.model import (
     JOINT_INDEX,
     NUM_JOINTS,
@@ -29,7 +30,6 @@ from icub_teleop.motion.model import (
     HumanFrame,
     HumanMotion,
 )
-from icub_teleop.motion.faults import apply_replay_faults
 from icub_teleop.motion.source import MvnSource, MvnSourceConfig, ReplayLatch
 from icub_teleop.motion.synthetic import Skeleton, make_motion
 from icub_teleop.retargeting import (
@@ -59,7 +59,13 @@ from icub_teleop.retargeting import (
     update_contact,
     wrap_angle,
 )
-from icub_teleop.robot.icub import JOINT_NAMES, AddIcub, IcubModel, joint_groups, load_robot_config
+from icub_teleop.robot.icub import (
+    JOINT_NAMES,
+    AddIcub,
+    IcubModel,
+    joint_groups,
+    load_robot_config,
+)
 from icub_teleop.robot.start_posture import load_start_posture
 
 SKEL = Skeleton(1.75)

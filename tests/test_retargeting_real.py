@@ -31,7 +31,13 @@ from icub_teleop.retargeting import (
     retarget_motion,
     wrap_angle,
 )
-from icub_teleop.robot.icub import JOINT_NAMES, AddIcub, IcubModel, joint_groups, load_robot_config
+from icub_teleop.robot.icub import (
+    JOINT_NAMES,
+    AddIcub,
+    IcubModel,
+    joint_groups,
+    load_robot_config,
+)
 from icub_teleop.robot.start_posture import load_start_posture, set_start_posture
 
 TAKES = ("N-box", "N-knee", "N-oneFoot", "N-shift", "N-squat", "N-squat2", "N-yoga",

@@ -15,7 +15,12 @@ from icub_teleop.robot.icub import (
     joint_groups,
     load_robot_config,
 )
-from icub_teleop.robot.mesh_cache import fix_inertias, prepared_urdf, robot_names, source_urdf
+from icub_teleop.robot.mesh_cache import (
+    fix_inertias,
+    prepared_urdf,
+    robot_names,
+    source_urdf,
+)
 from icub_teleop.robot.start_posture import (
     compute_start_posture,
     load_start_posture,

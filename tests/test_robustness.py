@@ -1,4 +1,4 @@
-"""Robustness (issue 9) without a simulated robot: fault injection (stream
+"""Robustness without a simulated robot: fault injection (stream
 and replay), the per-sample checks with their reasons, the hold / coast /
 blend of the references, every sample of a faulty replay checked and counted
 by the mapper, property tests of the mapper and the controller fed arbitrary
@@ -22,8 +22,15 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from icub_teleop.app.run_folder import atomic_write_bytes, atomic_write_json, atomic_write_npz
-from icub_teleop.control.controller import DifferentialIkController, load_controller_config
+from icub_teleop.app.run_folder import (
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_npz,
+)
+from icub_teleop.control.controller import (
+    DifferentialIkController,
+    load_controller_config,
+)
 from icub_teleop.geometry import polygon
 from icub_teleop.motion import protocol as P
 from icub_teleop.motion.faults import (

@@ -1,4 +1,4 @@
-"""Live input faults on loopback UDP (issue 9), `icub-teleop stream` into a
+"""Live input faults on loopback UDP, `icub-teleop stream` into a
 live run of the simulated iCub: a 0.5 s dropout (the references hold, the
 commanded velocities ramp down, the motion blends back in: no velocity step
 above safety.max_velocity_step_rad_s, and there is one without the ramp and

@@ -1,4 +1,4 @@
-"""Stream faults on loopback UDP (issue 9): `icub-teleop stream --fault`
+"""Stream faults on loopback UDP: `icub-teleop stream --fault`
 into a live run of the simulated iCub (`live` scenario on a free port). For
 each fault the run completes, the robot stands, every command stays in the
 envelope, the receiver's counters are exactly those the injected datagrams

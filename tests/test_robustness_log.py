@@ -1,4 +1,4 @@
-"""The log always survives (issue 9): Ctrl-C to the `icub-teleop run`
+"""The log always survives: Ctrl-C to the `icub-teleop run`
 process, an exception in a system, and a controller that cannot solve each
 end the run with summary.json (`completed: false` and the reason) and a
 readable signals.npz of everything logged so far."""
@@ -18,11 +18,14 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from robustness_helpers import REPO, WAIT_S, cli, env
 
-from icub_teleop.app.robustness import SafetyConfig, controller_hold_monitor
 from icub_teleop.app.diagrams import BuiltDiagram, add_balance_monitor
+from icub_teleop.app.robustness import SafetyConfig, controller_hold_monitor
 from icub_teleop.app.run import run_scenario
 from icub_teleop.app.scenario import load_scenario
-from icub_teleop.control.controller import DifferentialIkController, load_controller_config
+from icub_teleop.control.controller import (
+    DifferentialIkController,
+    load_controller_config,
+)
 from icub_teleop.robot.icub import load_robot_config
 from icub_teleop.robot.station import AddIcubStation, desired_state_for
 

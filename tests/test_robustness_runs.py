@@ -1,4 +1,4 @@
-"""Robustness (issue 9) in closed loop, replayed recordings on the simulated
+"""Robustness in closed loop, replayed recordings on the simulated
 iCub: each data fault injected into the replay (`--fault`) is rejected with
 its reason, counted exactly, and the robot goes on as in the clean run; a
 dropout holds and blends back in without a velocity step (and without the

@@ -19,8 +19,14 @@ from robustness_helpers import REPO, WAIT_S, cli, env
 from icub_teleop.app import cli as cli_module
 from icub_teleop.app.diagrams import MakeDiagram
 from icub_teleop.app.run import collect_signals, run_exit_code, run_scenario
-from icub_teleop.app.run_log import (LOG_FILE, RunLogWriter, drain_loggers, load_run,
-                                     read_run_log, write_signals)
+from icub_teleop.app.run_log import (
+    LOG_FILE,
+    RunLogWriter,
+    drain_loggers,
+    load_run,
+    read_run_log,
+    write_signals,
+)
 from icub_teleop.app.scenario import load_scenario
 from icub_teleop.app.signal_fields import signal_fields
 

@@ -4,8 +4,8 @@ import json
 
 import numpy as np
 
-from icub_teleop.app.run import run_scenario
 from icub_teleop.app.disturbance import Push
+from icub_teleop.app.run import run_scenario
 from icub_teleop.app.scenario import load_scenario
 
 

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from pydrake.multibody.plant import MultibodyPlant
 
 from icub_teleop.app.run import run_scenario
 from icub_teleop.app.scenario import load_scenario
@@ -22,7 +23,6 @@ from icub_teleop.balance.monitor import SLICES, STATE_SIZE
 from icub_teleop.balance.support_planner import LOG, LOG_NAMES, Phase
 from icub_teleop.geometry import polygon
 from icub_teleop.robot.icub import JOINT_NAMES, AddIcub, IcubModel, load_robot_config
-from pydrake.multibody.plant import MultibodyPlant
 
 DT = 0.004
 

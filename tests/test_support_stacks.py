@@ -1,4 +1,4 @@
-"""DifferentialIkController per support mode (issue 10), kinematically: the
+"""DifferentialIkController per support mode, kinematically: the
 single-support stacks in the config, one cascade per stack built once, the
 feet_offset moving a sole, and clean switches (no velocity jump)."""
 

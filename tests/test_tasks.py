@@ -9,7 +9,13 @@ from pydrake.multibody.tree import JacobianWrtVariable
 
 from icub_teleop.control.kinematics import RobotKinematics
 from icub_teleop.control.limits import JointLimits
-from icub_teleop.control.tasks import BaseTask, ComTask, FramePoseTask, JointReference, PostureTask
+from icub_teleop.control.tasks import (
+    BaseTask,
+    ComTask,
+    FramePoseTask,
+    JointReference,
+    PostureTask,
+)
 from icub_teleop.geometry.rotations import (
     matrix_to_quat,
     quat_exp,

@@ -86,7 +86,7 @@ def test_the_papers_operator_recordings(take, shared_data, tmp_path_factory):
 
 @pytest.mark.slow
 def test_the_robot_follows_the_arms_motion_with_its_feet_flat(tmp_path_factory):
-    """Issue 6: both arms through their ranges (the synthetic `arms`, 38 s),
+    """Both arms through their ranges (the synthetic `arms`, 38 s),
     the standing robot tracking the retargeted upper body."""
     s, _, _ = _run(tmp_path_factory, "arms", source="synthetic:arms")
     assert s["completed"] and s["fell"] is False

@@ -22,8 +22,15 @@ import yaml
 from .. import __version__
 from ..errors import IcubTeleopError, UsageError
 from ..paths import diagrams_dir
-from .endings import (EXIT_USAGE, Stopped, exit_code_for_signal, install_stop_handlers,
-                      restore_handlers, restore_sigint, signal_name)
+from .endings import (
+    EXIT_USAGE,
+    Stopped,
+    exit_code_for_signal,
+    install_stop_handlers,
+    restore_handlers,
+    restore_sigint,
+    signal_name,
+)
 
 
 def scenario_descriptions() -> list[tuple[str, str]]:

@@ -33,7 +33,6 @@ import json
 import os
 import platform
 import shlex
-import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -470,19 +469,6 @@ def _machine() -> str:
             f"load average {load:.2f} at the end")
 
 
-def _revision() -> str:
-    try:
-        root = Path(__file__).resolve().parents[2]
-        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
-                             capture_output=True, text=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--",
-                                "icub_teleop", "models", "diagrams"],
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-        return (rev + (" (with uncommitted changes)" if dirty else "")) if rev else "unknown"
-    except Exception:
-        return "unknown"
-
-
 def results_markdown(rows: list[dict], command: str = "", wall_s: Optional[float] = None
                      ) -> str:
     """results.md: the main table (take x mode), the single-support and the
@@ -490,7 +476,7 @@ def results_markdown(rows: list[dict], command: str = "", wall_s: Optional[float
     modes = list(dict.fromkeys(r["mode"] for r in rows))
     lines = []
     if command:
-        lines += [f"Made by `{command}` at revision {_revision()}"
+        lines += [f"Made by `{command}`"
                   + (f", {wall_s / 60:.0f} min" if wall_s else "") + f" on {_machine()}.", ""]
     lines += ["Modes: " + "; ".join(f"`{m}`: {MODES[m].description}" for m in modes) + ".", ""]
     head = "| take | mode | " + " | ".join(c[1] for c in MAIN_COLUMNS) + " |"

@@ -39,7 +39,11 @@ from typing import Callable, Optional
 import pydot
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
-from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
+from pydrake.systems.primitives import (
+    ConstantVectorSource,
+    LogVectorOutput,
+    VectorLogSink,
+)
 
 from ..balance.corrector import ZmpCorrector
 from ..balance.monitor import BalanceMonitor
@@ -54,7 +58,12 @@ from ..retargeting.mapper import RetargetingMapper
 from ..retargeting.targets import RobotTargets, start_frame
 from ..robot.icub import load_robot_config
 from ..robot.kinematic_robot import KinematicRobot
-from ..robot.station import AddIcubStation, AddKinematicStation, Station, desired_state_for
+from ..robot.station import (
+    AddIcubStation,
+    AddKinematicStation,
+    Station,
+    desired_state_for,
+)
 from .disturbance import BasePush
 from .human_segments import HumanSegments
 from .meshcat_viz import SkeletonView, TeleopVisualizer, set_default_camera

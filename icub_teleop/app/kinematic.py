@@ -60,6 +60,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
+from .. import __version__
 from ..balance.correction import CorrectorState, ZmpCorrection
 from ..balance.monitor import BalanceMonitor
 from ..balance.support_planner import double_support_com
@@ -78,15 +79,24 @@ from ..robot.icub import load_robot_config
 from ..robot.kinematic_robot import kinematic_state
 from ..robot.start_posture import load_start_posture
 from ..robot.station import MakeKinematicPlant
-from .. import __version__
 from .diagrams import skeleton_view
-from .endings import (Stopped, install_stop_handlers, restore_handlers, signal_name,
-                      signals_held)
-from .plots import make_plots
+from .endings import (
+    Stopped,
+    install_stop_handlers,
+    restore_handlers,
+    signal_name,
+    signals_held,
+)
 from .human_segments import SEGMENT_ROWS, segment_row
+from .plots import make_plots
 from .replay import SKELETON_METADATA, replay_html_from_log
+from .run_folder import (
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_npz,
+    default_run_dir,
+)
 from .run_log import LOG_FILE, RunLogWriter, run_metadata, write_signals
-from .run_folder import atomic_write_bytes, atomic_write_json, atomic_write_npz, default_run_dir
 from .scenario import Scenario, load_scenario_motion
 from .signal_fields import signal_fields
 from .summary import balance_summary, teleop_summary
@@ -254,7 +264,7 @@ class _Loop:
         return np.concatenate([self.kin.com_position(), J[:, 6:] @ v_joints])
 
     def run(self, K: int) -> dict[str, np.ndarray]:
-        sc, T, kin = self.sc, self.T, self.kin
+        T, kin = self.T, self.kin
         L = self.ik.num_levels
         nq = self.s.plant.num_positions()
         n = K + 1

@@ -32,8 +32,14 @@ from ..errors import RunFolderError, UsageError
 from ..robot.icub import load_robot_config
 from ..robot.station import AddKinematicStation
 from .human_segments import split_segment_rows
-from .meshcat_viz import (MARKER_COLOURS, ROOT, SkeletonDrawer, SkeletonView, offline_meshcat,
-                          set_default_camera)
+from .meshcat_viz import (
+    MARKER_COLOURS,
+    ROOT,
+    SkeletonDrawer,
+    SkeletonView,
+    offline_meshcat,
+    set_default_camera,
+)
 from .run_folder import atomic_write_bytes
 from .run_log import LOG_FILE, load_run, read_run_metadata
 from .scenario import Scenario, load_scenario

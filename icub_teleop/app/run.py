@@ -38,18 +38,32 @@ from pydrake.common.yaml import yaml_dump_typed
 from pydrake.geometry import Meshcat, StartMeshcat
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
+from .. import __version__
 from ..errors import RunFolderError, ScenarioError, UsageError
 from ..motion.faults import FaultSpec, check_replay_spec
 from ..motion.model import HumanMotion
-from .. import __version__
 from .diagrams import BuiltDiagram, MakeDiagram, MakeTeleopDiagram
+from .endings import (
+    EXIT_COMPLETED,
+    EXIT_FAILED,
+    EXIT_FELL,
+    Stopped,
+    exit_code_for_signal,
+    install_stop_handlers,
+    restore_handlers,
+    signal_name,
+    signals_held,
+)
 from .kinematic import run_kinematic
-from .endings import (EXIT_COMPLETED, EXIT_FAILED, EXIT_FELL, Stopped, exit_code_for_signal,
-                      install_stop_handlers, restore_handlers, signal_name, signals_held)
 from .plots import make_plots
 from .replay import SKELETON_METADATA, replay_html_from_log
+from .run_folder import (
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_npz,
+    default_run_dir,
+)
 from .run_log import LOG_FILE, RunLogWriter, drain_loggers, read_run_log, run_metadata
-from .run_folder import atomic_write_bytes, atomic_write_json, atomic_write_npz, default_run_dir
 from .scenario import Scenario, load_scenario, load_scenario_motion
 from .signal_fields import signal_fields
 from .summary import balance_summary, progress_text, teleop_run_summary

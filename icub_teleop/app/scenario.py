@@ -21,16 +21,20 @@ from pydrake.visualization import VisualizationConfig
 from ..balance.corrector import ZmpCorrectorConfig
 from ..balance.monitor import BalanceConfig
 from ..balance.support_phase import SupportPhaseConfig
-from ..control.controller import DifferentialIkConfig, load_controller_config, validate_config
+from ..control.controller import (
+    DifferentialIkConfig,
+    load_controller_config,
+    validate_config,
+)
 from ..errors import ScenarioError
 from ..motion.edit import crop_motion
 from ..motion.load import load_motion
 from ..motion.model import HumanMotion
 from ..motion.source import MvnSourceConfig
 from ..motion.variants import apply_variant
-from .disturbance import Push
 from ..paths import diagrams_dir
 from ..retargeting.retargeter import RetargetingConfig
+from .disturbance import Push
 from .meshcat_viz import TeleopVisualizerConfig
 from .robustness import SafetyConfig
 

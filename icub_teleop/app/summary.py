@@ -18,7 +18,13 @@ from ..balance.support_planner import Phase
 from ..balance.support_summary import support_phase_summary
 from ..errors import DegeneratePolygonError
 from ..geometry import polygon
-from ..robot.icub import JOINT_NAMES, IcubModel, joint_groups, load_robot_config, upper_body_indices
+from ..robot.icub import (
+    JOINT_NAMES,
+    IcubModel,
+    joint_groups,
+    load_robot_config,
+    upper_body_indices,
+)
 from ..robot.station import MakeKinematicPlant
 from .diagrams import BuiltDiagram
 from .robustness import command_summary, input_summary

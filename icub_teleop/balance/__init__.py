@@ -14,9 +14,20 @@ The data flow, one module per step:
     support_summary.py the single-support figures of a run, from its logs
 """
 
-from .correction import CorrectorState, ReferenceSource, RegularisationTarget, ZmpCorrection
+from .correction import (
+    CorrectorState,
+    ReferenceSource,
+    RegularisationTarget,
+    ZmpCorrection,
+)
 from .corrector import ZmpCorrector, ZmpCorrectorConfig
-from .lipm import dcm_coefficients, lipm_gain, lipm_step, lipm_zmp, lipm_zmp_from_positions
+from .lipm import (
+    dcm_coefficients,
+    lipm_gain,
+    lipm_step,
+    lipm_zmp,
+    lipm_zmp_from_positions,
+)
 from .monitor import SLICES, BalanceConfig, BalanceMonitor
 from .support_phase import SupportPhaseConfig, SupportPhaseManager
 from .support_planner import (

@@ -91,7 +91,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import DegeneratePolygonError
-from ..geometry.polygon import SupportPolygon, centroid, project, shrink, signed_distance
+from ..geometry.polygon import (
+    SupportPolygon,
+    centroid,
+    project,
+    shrink,
+    signed_distance,
+)
 from .lipm import dcm_coefficients, lipm_gain, lipm_step, lipm_zmp
 from .zmp_qp import ZmpQp
 

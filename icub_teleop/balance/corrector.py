@@ -64,7 +64,12 @@ from pydrake.systems.framework import (
 
 from ..errors import BalanceConfigError
 from ..geometry.polygon import SupportPolygon
-from .correction import CorrectorState, ReferenceSource, RegularisationTarget, ZmpCorrection
+from .correction import (
+    CorrectorState,
+    ReferenceSource,
+    RegularisationTarget,
+    ZmpCorrection,
+)
 from .zmp_qp import SOLVERS
 
 __all__ = ["ZmpCorrector", "ZmpCorrectorConfig"]

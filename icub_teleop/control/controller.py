@@ -57,7 +57,13 @@ from typing import Optional
 import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
+from pydrake.systems.framework import (
+    BasicVector,
+    Context,
+    DiscreteValues,
+    EventStatus,
+    LeafSystem,
+)
 
 from ..errors import ControllerConfigError, StackSyntaxError
 from ..paths import models_dir

@@ -45,7 +45,8 @@ the QP's result). Each tick:
 
 import enum
 import time
-from collections.abc import Mapping, Sequence, Set as AbstractSet
+from collections.abc import Mapping, Sequence
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass
 from typing import Optional
 

@@ -66,8 +66,18 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from ..errors import MotionDataError
-from ..geometry.rotations import quat_about_axis, quat_from_rpy, quat_multiply, quat_to_matrix
-from .joint_angles import CHILD_INDEX, JOINT_ANGLE_SIGNS, PARENT_INDEX, angles_from_joint_rotation
+from ..geometry.rotations import (
+    quat_about_axis,
+    quat_from_rpy,
+    quat_multiply,
+    quat_to_matrix,
+)
+from .joint_angles import (
+    CHILD_INDEX,
+    JOINT_ANGLE_SIGNS,
+    PARENT_INDEX,
+    angles_from_joint_rotation,
+)
 from .model import (
     FOOT_CONTACT_NAMES,
     JOINT_INDEX,

@@ -61,10 +61,10 @@ from .joint_map import (
 from .mapper import MapperTick, RetargetingMapper
 from .numeric import wrap_angle
 from .retargeter import (
+    Retargeter,
     RetargetingConfig,
     RetargetingOutput,
     RetargetingState,
-    Retargeter,
     load_retargeting_config,
     retarget_motion,
 )
@@ -81,8 +81,14 @@ from .smoother import (
     smootherstep,
     smootherstep_slope,
 )
-from .targets import (CALIBRATION_TOLERANCES, HUMAN_START_MODES, HumanStart, RobotTargets,
-                      calibration_problem, start_frame)
+from .targets import (
+    CALIBRATION_TOLERANCES,
+    HUMAN_START_MODES,
+    HumanStart,
+    RobotTargets,
+    calibration_problem,
+    start_frame,
+)
 
 __all__ = [
     "AXES", "BLEND", "CALIBRATION_TOLERANCES", "CONTACT_MODE_NAMES", "DOUBLE_SUPPORT", "HOLD", "HUMAN_START_MODES",

@@ -48,7 +48,13 @@ from .checks import (
 )
 from .com import ORTHOGONAL_REFERENCES, ComConfig, ComMap, foot_points
 from .com_spline import push_sample
-from .contact import DOUBLE_SUPPORT, ContactConfig, ContactState, foot_lift, update_contact
+from .contact import (
+    DOUBLE_SUPPORT,
+    ContactConfig,
+    ContactState,
+    foot_lift,
+    update_contact,
+)
 from .joint_map import NUM_HUMAN_Q, JointMap, load_joint_map, map_joints
 from .targets import HUMAN_START_MODES, HumanStart, RobotTargets
 

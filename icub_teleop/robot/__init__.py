@@ -7,7 +7,14 @@ or kinematic only (`AddKinematicStation`, `MakeKinematicPlant`,
 `KinematicRobot`).
 """
 
-from .icub import JOINT_NAMES, AddIcub, IcubModel, RobotConfig, joint_groups, load_robot_config
+from .icub import (
+           JOINT_NAMES,
+           AddIcub,
+           IcubModel,
+           RobotConfig,
+           joint_groups,
+           load_robot_config,
+)
 from .kinematic_robot import KinematicRobot
 from .start_posture import StartPosture, load_start_posture
 from .station import AddIcubStation, AddKinematicStation, MakeKinematicPlant, Station

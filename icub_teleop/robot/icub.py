@@ -40,7 +40,6 @@ from pydrake.common.yaml import yaml_load_typed
 from pydrake.geometry import (
     Box,
     CollisionFilterDeclaration,
-    GeometrySet,
     HalfSpace,
     ProximityProperties,
     SceneGraph,
