@@ -4,9 +4,10 @@ and from the operator (`HumanStart`).
 The robot's side is read once from its start posture: the commanded joint
 range and q_start_R (eq. 2-3), root_link's start pose (eq. 8-11), the sole
 centres and the support polygon (eq. 4-7), the start CoM. The operator's is
-one frame: the calibration frame when it carries joint angles, else the
-first frame of a recording (`HumanStart.from_motion`), or the first good
-sample of a live stream (the retargeter makes it with `from_frame`); it
+one frame of a recording (`HumanStart.from_motion`, RetargetingConfig's
+human_start: the calibration frame or the first frame, below), or the
+first good sample of a live stream (the retargeter makes it with
+`from_frame`); it
 fixes q_start_H (eq. 2), the pelvis start pose and height (eq. 8-11, alpha
 of eq. 10 from the N-pose pelvis height), the ground and the feet (eq. 4-7,
 contact). A frame that cannot be a start is a `MotionDataError`.
@@ -18,8 +19,9 @@ frame is that pose only when it agrees with the first frame
 (`calibration_problem`: the same ground, the pelvis at the same place and
 heading, every joint angle close); otherwise (an MVNX calibration is the
 body model's reference layout, placed anywhere in the world, its joint
-angles MVN's zeros) the first frame is the start (`start_frame`), as for a
-window of a take (scenario motion.start_s): the first joint, base and
+angles MVN's zeros) the first frame is the start (`start_frame`, human_start
+"auto"), as for a window of a take (scenario motion.start_s; "calibration"
+keeps the take's N-pose for a window cut out of it): the first joint, base and
 feet references are then the robot's start posture's. What still differs
 at the first sample (the CoM's place along the feet line, eq. 4-5, is not a
 delta) blends in from the start posture (mapper.py): a replay starts
