@@ -7,8 +7,13 @@ inside the stance foot's margin polygon, the CoP keeps 10 mm from the
 sole's edge, the stance foot neither tilts past 1 deg nor slips past 2 mm,
 and the swing foot lands, flat, soon after the operator's."""
 
+import numpy as np
 import pytest
-from single_support_helpers import run_window
+from single_support_helpers import run_window, window
+
+from icub_teleop.app.run import run_scenario
+from icub_teleop.app.scenario import load_scenario
+from icub_teleop.balance.support_planner import LOG, Phase
 
 pytestmark = pytest.mark.slow
 
@@ -52,3 +57,31 @@ def test_the_swing_foot_lands_flat_when_the_operators_does(take_run):
         assert 0.0 < landing["landing_delay_s"] <= max_delay, f["landings"]
     assert max(summary["support_phase"]["final_foot_tilt_deg"]) < 1.0
     assert summary["support_phase"]["landings"] == summary["support_phase"]["lifts"]
+
+
+@pytest.mark.parametrize("wait_s", [3.0, 0.0])
+def test_a_whole_recording_runs_on_until_the_robot_lands(shared_data, tmp_path, wait_s):
+    """N-yoga's operator puts the lifted foot down 0.6 s before the
+    recording ends, the robot's lands up to 1.5 s after the operator's: a
+    replay of the whole recording (duration_s 0) goes on past the end while
+    a foot is off the ground (landing_wait_s), and ends on both feet; with
+    no wait it ends with the foot still coming down."""
+    sc = load_scenario("replay")
+    sc.motion.source = str(shared_data / "yarp" / "N-yoga")
+    sc.requires_input = False
+    sc.log.replay_html = False
+    sc.log.plots = False
+    sc.retargeting.human_start = "calibration"  # the window starts from the take's N-pose
+    sc.duration_s = 0.0
+    sc.landing_wait_s = wait_s
+    motion = window(shared_data / "yarp" / "N-yoga", 7.5)
+    summary = run_scenario(sc, tmp_path, progress=False, motion=motion)
+    assert summary["completed"] and summary["fell"] is False
+    phase = np.load(tmp_path / "signals.npz")["support_phase"][LOG["phase"]]
+    landed = summary["single_support"]["landed"]
+    if wait_s:
+        assert 0.0 < summary["landing_wait_s"] <= wait_s
+        assert landed and int(round(phase[-1])) == Phase.DOUBLE
+    else:
+        assert "landing_wait_s" not in summary
+        assert not landed and int(round(phase[-1])) != Phase.DOUBLE

@@ -41,6 +41,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from .. import __version__
 from ..errors import RunFolderError, ScenarioError, UsageError
 from ..motion.faults import FaultSpec, check_replay_spec
+from ..balance.support_planner import Phase
 from ..motion.model import HumanMotion
 from .diagrams import BuiltDiagram, MakeDiagram, MakeTeleopDiagram
 from .endings import (
@@ -147,18 +148,26 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
         t_end = scenario.duration_s or (built.duration_s or 0.0)
         if not t_end > 0:
             raise ScenarioError(f"scenario {scenario.name}: duration 0 needs a recording")
+        t_nominal = t_end
+        t_wait_end = t_end + (scenario.landing_wait_s if not scenario.duration_s else 0.0)
         chunk = scenario.log.chunk_s
         last_print = 0.0
         context = simulator.get_context()
-        while context.get_time() < t_end - 1e-9:
-            simulator.AdvanceTo(min(t_end, context.get_time() + chunk))
-            drain_loggers(built.loggers, context, writer)
-            writer.flush()
-            t_sim = context.get_time()
-            now = time.perf_counter()
-            if progress and now - last_print > 1.0:
-                last_print = now
-                _print_progress(t_sim, t_end, now - wall0, built, simulator)
+        while True:
+            while context.get_time() < t_end - 1e-9:
+                simulator.AdvanceTo(min(t_end, context.get_time() + chunk))
+                drain_loggers(built.loggers, context, writer)
+                writer.flush()
+                t_sim = context.get_time()
+                now = time.perf_counter()
+                if progress and now - last_print > 1.0:
+                    last_print = now
+                    _print_progress(t_sim, t_end, now - wall0, built, simulator)
+            if t_end >= t_wait_end - 1e-9 or not foot_off_the_ground(built, context):
+                break
+            t_end = min(t_wait_end, t_end + chunk)  # the recording's end: wait for the landing
+        if t_end > t_nominal + 1e-9:
+            summary["landing_wait_s"] = t_end - t_nominal
         t_sim = context.get_time()
         summary["completed"] = True
     except KeyboardInterrupt:
@@ -181,6 +190,15 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
             atomic_write_json(out_dir / "summary.json", summary)
         restore_handlers(previous_handlers)
     return summary
+
+
+def foot_off_the_ground(built, context) -> bool:
+    """Whether the support phases have a foot off the ground (not DOUBLE)."""
+    phases = built.teleop.support_phase if built.teleop is not None else None
+    if phases is None:
+        return False
+    sub = phases.GetMyContextFromRoot(context)
+    return phases.state(sub).phase != Phase.DOUBLE
 
 
 def _stopped_by(summary: dict, signum: int) -> None:

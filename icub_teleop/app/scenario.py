@@ -136,6 +136,10 @@ class Scenario:
     mode: str = "stand"
     robot: str = "iCubNancy01"
     duration_s: float = 5.0  # [s]; 0 (teleop replay): the whole motion + lead-in + 0.5 s
+    # duration_s 0: past that end the run goes on while the robot has a foot
+    # off the ground (the support phases not DOUBLE), at most this long [s]:
+    # a foot the operator put down shortly before the recording ends lands
+    landing_wait_s: float = 3.0
     initial_base_height_offset_m: float = 0.0  # > 0 drops the robot from that high
     plant_config: MultibodyPlantConfig = field(default_factory=_default_plant_config)
     simulator_config: SimulatorConfig = field(default_factory=_default_simulator_config)
@@ -189,6 +193,9 @@ class Scenario:
                                         and not self.motion.is_live)):
             raise ScenarioError(f"scenario {self.name}: duration_s must be > 0 (or 0 for "
                                 "'the whole recording' in a replayed teleop scenario)")
+        if not self.landing_wait_s >= 0:
+            raise ScenarioError(f"scenario {self.name}: landing_wait_s must be >= 0, "
+                                f"got {self.landing_wait_s}")
         if not self.plant_config.time_step > 0:
             raise ScenarioError(f"scenario {self.name}: plant_config.time_step must be > 0 "
                                 "(the plant is discrete)")
