@@ -44,7 +44,10 @@ def assert_readable_log(run_dir: Path, summary: dict) -> dict:
     for k in names:
         t = signals[f"{k}.t"]
         assert signals[k].shape[1] == t.size > 0
-        assert t[-1] <= t_stop + 1e-9 and t[-1] >= t_stop - 0.01  # logged up to the stop
+        # logged up to the stop: within 10 ms, or one sample period of a
+        # slower signal (human_segments, at the skeleton's 1/32 s)
+        period = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+        assert t[-1] <= t_stop + 1e-9 and t[-1] >= t_stop - max(0.01, period + 1e-9), k
     assert not [f for f in os.listdir(run_dir) if f.endswith(".tmp")]
     return signals
 
