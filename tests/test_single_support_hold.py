@@ -85,3 +85,23 @@ def test_a_whole_recording_runs_on_until_the_robot_lands(shared_data, tmp_path, 
     else:
         assert "landing_wait_s" not in summary
         assert not landed and int(round(phase[-1])) != Phase.DOUBLE
+
+
+def test_a_lift_that_never_left_the_ground_lands_at_once(shared_data, tmp_path):
+    """The 240 Hz kick: the robot's lift comes as the operator's foot is
+    back down, and its sole rises about a millimetre. A sole that never got
+    clearance_m off the ground is down on its first loaded corner (no
+    pressing on until two corners carry load, which tipped the robot over
+    its stance sole's edge): it lands within a second of the operator's
+    foot, and the robot does not fall."""
+    sc = load_scenario("replay")
+    sc.motion.source = str(shared_data / "mvnx" / "inria_7x10_kicking-003.mvnx")
+    sc.requires_input = False
+    sc.log.replay_html = False
+    sc.log.plots = False
+    summary = run_scenario(sc, tmp_path, progress=False)
+    assert summary["completed"] and summary["fell"] is False
+    lift = max(summary["support_phase"]["lift_details"], key=lambda d: d["swing_s"])
+    assert lift["max_height_m"] < sc.support_phase.clearance_m
+    f = summary["single_support"]
+    assert f["landed"] and all(0.0 < x["landing_delay_s"] < 1.0 for x in f["landings"]), f

@@ -277,6 +277,7 @@ class PlannerState:
     settled_since: float = math.inf  # the current phase's CoM criterion holds since
     touch_since: float = math.inf
     touched: bool = False  # LAND: the swing sole touched the ground
+    lift_height: float = 0.0  # SWING, LAND: the swing sole's highest since the lift [m]
     # CoM reference blend: from p_from at t_from over T_blend to the phase's target
     p_from: np.ndarray = _zeros(2)
     t_from: float = -math.inf
@@ -577,8 +578,10 @@ class SupportPhasePlanner:
             touched = s.touched or down > 0 or (math.isfinite(f)
                                                 and f > 0.25 * cfg.touch_force_n)
             new["touched"] = touched
-            ok = down >= cfg.touchdown_corners and (not math.isfinite(f)
-                                                    or f >= 0.5 * cfg.touch_force_n)
+            # a sole that never left the ground by the clearance (the operator's
+            # foot back down as the robot's lifts) is down on its first loaded corner
+            corners = 1 if s.lift_height < cfg.clearance_m else cfg.touchdown_corners
+            ok = down >= corners and (not math.isfinite(f) or f >= 0.5 * cfg.touch_force_n)
             since = s.touch_since if ok and s.touch_since < math.inf else (t if ok else math.inf)
             new["touch_since"] = since
             if ok and t - since >= cfg.touchdown_s - 1e-9:
@@ -710,8 +713,11 @@ class SupportPhasePlanner:
             shift_rate[k] = -shift[k] / cfg.release_s
             shift[k] = shift[k] + shift_rate[k] * dt
         swing_height = float(u.X_soles[sw][1][2] - s.z_anchor[sw]) if sw >= 0 else 0.0
+        lift_height = (max(s.lift_height, swing_height) if s.phase in (Phase.SWING, Phase.LAND)
+                       else 0.0)
         return fast_replace(
             s, off=off, off_v=off_v, off_a=off_a, tilt=tilt, tilt_rate=tilt_rate, sag=sag,
+            lift_height=lift_height,
             shift=shift, shift_rate=shift_rate,
             dz_target=dz_target, leg_lift=float(u.swing_target[2]), force_target=f_target,
             swing_force=float(u.foot_force[sw]) if sw >= 0 else math.nan,
