@@ -37,10 +37,9 @@ import numpy as np
 
 from icub_teleop.app.run import run_scenario
 from icub_teleop.app.scenario import Scenario, load_scenario, load_scenario_motion
+from icub_teleop.app.summary import margins_in_logged_polygons
 from icub_teleop.balance.monitor import SLICES as BAL
 from icub_teleop.balance.support_planner import LOG, Phase
-from icub_teleop.errors import DegeneratePolygonError
-from icub_teleop.geometry import polygon
 from icub_teleop.paths import shared_data_dir
 
 from .common import quiet
@@ -96,24 +95,6 @@ def scenario_for(take: str, overrides: dict, tail_s: float) -> tuple[Scenario, o
     return sc, motion
 
 
-def _margins_in(V: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Signed distances [m] of p (N, 2) to the NaN-padded polygons V (N, 16)."""
-    out = np.full(len(p), -np.inf)
-    last, poly = None, None
-    for i, (row, q) in enumerate(zip(V, p)):
-        key = row.tobytes()
-        if key != last:
-            last, pts = key, row.reshape(-1, 2)
-            pts = pts[np.all(np.isfinite(pts), axis=1)]
-            try:
-                poly = polygon.convex_hull(pts) if len(pts) >= 3 else None
-            except DegeneratePolygonError:
-                poly = None
-        if poly is not None:
-            out[i] = float(polygon.signed_distance(poly, q))
-    return out
-
-
 def figures(signals: dict, hold_start_s: float) -> dict:
     """The figures of the module docstring from a run's signals."""
     b, tb = signals["balance"].T, signals["balance.t"]
@@ -154,7 +135,7 @@ def figures(signals: dict, hold_start_s: float) -> dict:
         rows = np.flatnonzero(single)
         kz = np.clip(np.searchsorted(signals["zmp_polygon.t"], tb[single], side="right") - 1,
                      0, signals["zmp_polygon.t"].size - 1)
-        m = _margins_in(signals["zmp_polygon"].T[kz], b[single, BAL["p_WZmp_lipm"]])
+        m = margins_in_logged_polygons(signals["zmp_polygon"].T[kz], b[single, BAL["p_WZmp_lipm"]])
         mode = np.rint(signals["contact_mode"][0])
         tm = signals["contact_mode.t"]
         ph = np.rint(sp[LOG["phase"]]).astype(int)

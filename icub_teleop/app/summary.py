@@ -30,8 +30,9 @@ from .diagrams import BuiltDiagram
 from .robustness import command_summary, input_summary
 from .scenario import Scenario
 
-__all__ = ["LEG_JOINTS", "balance_summary", "corrector_zmp_jumps", "foot_roles",
-           "foot_role_summary", "leg_joint_summary", "progress_text", "rebuilt_summary",
+__all__ = ["LEG_JOINTS", "balance_summary", "corrector_zmp_jumps", "foot_role_summary",
+           "foot_roles", "leg_joint_summary", "margins_in_logged_polygons", "progress_text",
+           "rebuilt_summary",
            "single_support_figures", "teleop_run_summary", "teleop_summary", "tracking_lag_s"]
 
 # the robot's hip, knee and ankle joints (the joint map retargets them for
@@ -175,7 +176,7 @@ def corrector_zmp_jumps(signals: dict, active: np.ndarray) -> dict:
             "com_desired_held_fraction": float(np.mean(dc == 0.0))}
 
 
-def _margins_in_logged_polygons(V: np.ndarray, p: np.ndarray) -> np.ndarray:
+def margins_in_logged_polygons(V: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Signed distances [m] of points p (N, 2) to the logged NaN-padded
     polygons V (N, 16) (-inf where a polygon has fewer than three vertices);
     a polygon repeated from the previous sample is not rebuilt."""
@@ -221,7 +222,7 @@ def single_support_figures(signals: dict) -> Optional[dict]:
     if "zmp_polygon" in signals:
         tz = signals["zmp_polygon.t"]
         kz = np.clip(np.searchsorted(tz, tb[on], side="right") - 1, 0, tz.size - 1)
-        m = _margins_in_logged_polygons(signals["zmp_polygon"].T[kz], zmp[on])
+        m = margins_in_logged_polygons(signals["zmp_polygon"].T[kz], zmp[on])
         out["zmp_inside_stance_polygon_fraction"] = float(np.mean(m >= 0.0))
         out["zmp_min_margin_stance_polygon_m"] = float(m.min())
     out["cop_min_margin_m"] = float(b[on, BAL["polygon_margin_cop"]].min())
