@@ -78,21 +78,13 @@ def plant_state(built, sim) -> np.ndarray:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rev", default="HEAD", help="A: a git revision, or 'tree'")
-    ap.add_argument("--aa", action="store_true", help="B = a second copy of A (the noise)")
-    ap.add_argument("--against", default=None,
-                    help="B: this git revision instead of the working tree")
+    revision.add_ab_arguments(ap)
     ap.add_argument("--scenario", default="squat")
     ap.add_argument("--duration", type=float, default=7.0, help="simulated seconds")
     ap.add_argument("--chunk", type=float, default=0.25, help="simulated seconds per turn")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        pa = revision.load(args.rev, "icub_teleop_a", Path(tmp))
-        b_source = args.rev if args.aa else (args.against or revision.TREE)
-        pb = revision.load(b_source, "icub_teleop_b", Path(tmp))
-        la = f"A {args.rev}"
-        lb = f"B {args.rev} again" if args.aa else (
-            f"B {args.against}" if args.against else "B working tree")
+        pa, pb, la, lb = revision.load_ab(args, Path(tmp))
         runs = {}
         for label, pkg in ((la, pa), (lb, pb)):
             sim, built = build(pkg, args.scenario)
@@ -110,8 +102,7 @@ def main(argv=None) -> int:
                 wall[k] += time.perf_counter() - t0
                 cpu[k] += time.thread_time() - c0
             turn += 1
-        print(f"A: {revision.describe(args.rev)}; B: "
-              f"{'A again' if args.aa else revision.describe(b_source)}")
+        print(revision.describe_ab(args))
         print(f"{args.scenario}, {args.duration:g} s simulated each, turns of {args.chunk:g} s:")
         for k, (pkg, sim, built) in runs.items():
             fall = "  FELL" if fell(pkg, built, sim) else ""

@@ -32,10 +32,7 @@ from .bench_controller import run_alternating
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rev", default="HEAD", help="A: a git revision, or 'tree'")
-    ap.add_argument("--aa", action="store_true", help="B = a second copy of A (the noise)")
-    ap.add_argument("--against", default=None,
-                    help="B: this git revision instead of the working tree")
+    revision.add_ab_arguments(ap)
     ap.add_argument("--stack", choices=["shipped", "paper"], default="shipped")
     ap.add_argument("--ticks", type=int, default=1500)
     ap.add_argument("--overshoot", type=float, default=0.0,
@@ -43,20 +40,14 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=1, help="A/B runs, each with new simulators")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        pa = revision.load(args.rev, "icub_teleop_a", Path(tmp))
-        b_source = args.rev if args.aa else (args.against or revision.TREE)
-        pb = revision.load(b_source, "icub_teleop_b", Path(tmp))
-        la = f"A {args.rev}"
-        lb = f"B {args.rev} again" if args.aa else (
-            f"B {args.against}" if args.against else "B working tree")
+        pa, pb, la, lb = revision.load_ab(args, Path(tmp))
         variants = {}
         for label, pkg in ((la, pa), (lb, pb)):
             cfg = revision.symbol(pkg, "load_controller_config")()
             if args.stack == "paper":
                 cfg = replace(cfg, stack=revision.symbol(pkg, "PAPER_STACK"))
             variants[label] = {"cfg": cfg, "package": pkg}
-        print(f"A: {revision.describe(args.rev)}; B: "
-              f"{'A again' if args.aa else revision.describe(b_source)}")
+        print(revision.describe_ab(args))
         print(f"{args.stack} stack, {args.ticks} ticks each, overshoot {args.overshoot}:")
         ratios = []
         for i in range(args.repeats):

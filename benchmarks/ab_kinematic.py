@@ -66,21 +66,13 @@ class FastPath:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rev", default="HEAD", help="A: a git revision, or 'tree'")
-    ap.add_argument("--aa", action="store_true", help="B = a second copy of A (the noise)")
-    ap.add_argument("--against", default=None,
-                    help="B: this git revision instead of the working tree")
+    revision.add_ab_arguments(ap)
     ap.add_argument("--source", default=str(KICKING) if KICKING.is_file() else "synthetic:squat",
                     help="the recording (default: the real 240 Hz kicking take)")
     ap.add_argument("--repeats", type=int, default=10, help="runs of each")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp, quiet():
-        pa = revision.load(args.rev, "icub_teleop_a", Path(tmp))
-        b_source = args.rev if args.aa else (args.against or revision.TREE)
-        pb = revision.load(b_source, "icub_teleop_b", Path(tmp))
-        la = f"A {args.rev}"
-        lb = f"B {args.rev} again" if args.aa else (
-            f"B {args.against}" if args.against else "B working tree")
+        pa, pb, la, lb = revision.load_ab(args, Path(tmp))
         paths = {la: FastPath(pa, args.source), lb: FastPath(pb, args.source)}
         fps = {k: [] for k in paths}
         cpu_fps = {k: [] for k in paths}
@@ -94,8 +86,7 @@ def main(argv=None) -> int:
                 first.setdefault(k, q)
     qa, qb = first[la], first[lb]
     d = float(np.abs(qa - qb).max()) if qa.shape == qb.shape else float("inf")
-    print(f"A: {revision.describe(args.rev)}; B: "
-          f"{'A again' if args.aa else revision.describe(b_source)}")
+    print(revision.describe_ab(args))
     print(f"{args.source}: {paths[la].motion.num_samples} frames at "
           f"{paths[la].motion.rate_hz:g} Hz, {args.repeats} runs each:")
     for k in labels:

@@ -134,6 +134,31 @@ def load(source: str, package: str, tmp: Path) -> str:
     return package
 
 
+def add_ab_arguments(ap) -> None:
+    """--rev, --aa and --against of the in-process A/B tools (ab_*.py)."""
+    ap.add_argument("--rev", default="HEAD", help="A: a git revision, or 'tree'")
+    ap.add_argument("--aa", action="store_true", help="B = a second copy of A (the noise)")
+    ap.add_argument("--against", default=None,
+                    help="B: this git revision instead of the working tree")
+
+
+def load_ab(args, tmp: Path) -> tuple[str, str, str, str]:
+    """The A and B packages of add_ab_arguments' arguments, loaded under tmp:
+    (package A, package B, label A, label B). A is --rev as `icub_teleop_a`;
+    B the working tree, --against, or with --aa a second copy of A."""
+    pa = load(args.rev, "icub_teleop_a", tmp)
+    pb = load(args.rev if args.aa else (args.against or TREE), "icub_teleop_b", tmp)
+    lb = f"B {args.rev} again" if args.aa else (
+        f"B {args.against}" if args.against else "B working tree")
+    return pa, pb, f"A {args.rev}", lb
+
+
+def describe_ab(args) -> str:
+    """The A/B header line: what A and B are (describe)."""
+    b = "A again" if args.aa else describe(args.against or TREE)
+    return f"A: {describe(args.rev)}; B: {b}"
+
+
 def symbol(package: str, name: str, layout: Optional[str] = None) -> Any:
     """`name` of `package` (a package made importable by load(), or the
     working tree's icub_teleop), wherever its layout puts it."""

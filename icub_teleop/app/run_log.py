@@ -63,6 +63,7 @@ from mcap.records import (
 from mcap.stream_reader import StreamReader, get_chunk_data_stream
 
 from ..errors import RunFolderError
+from .run_folder import json_default
 
 __all__ = ["LOG_FILE", "RunLog", "RunLogWriter", "SignalFields", "drain_loggers", "load_run",
            "read_run_log", "read_run_metadata", "write_signals"]
@@ -336,7 +337,7 @@ class RunLogWriter:
         self.flush()
         if summary is not None:
             self.attach("summary.json", "application/json",
-                        json.dumps(summary, indent=2, default=_json_default).encode())
+                        json.dumps(summary, indent=2, default=json_default).encode())
         self._finish()
         self.closed = True
         try:
@@ -394,16 +395,6 @@ class RunLogWriter:
             self._finish()
             self.closed = True
             self._f.close()
-
-
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
 def drain_loggers(loggers: dict, context, writer: Optional[RunLogWriter],
