@@ -54,6 +54,7 @@ import argparse
 import copy
 import csv
 import functools
+import gc
 import glob
 import hashlib
 import importlib.metadata
@@ -510,7 +511,14 @@ def dask_client(scheduler: Optional[str], workers: int,
                 memory_limit: Optional[str] = None) -> Iterator[Client]:
     """A client of the cluster at `scheduler`, or of a new LocalCluster of
     `workers` single-threaded worker processes on 127.0.0.1 (no dashboard;
-    a worker that dies running a task: the task retried once)."""
+    a worker that dies running a task: the task retried once).
+
+    The caller's garbage is collected first, on the caller's thread: the
+    client's event-loop thread would otherwise run the cyclic collector on
+    it (Drake objects of an earlier simulation in the same process), and a
+    process aborted so in the test suite ("Fatal Python error: Aborted",
+    garbage-collecting in the client's thread)."""
+    gc.collect()
     if scheduler:
         client = Client(scheduler)
         try:
