@@ -22,6 +22,7 @@ from icub_teleop.app.run import collect_signals, run_exit_code, run_scenario
 from icub_teleop.app.run_log import (
     LOG_FILE,
     RunLogWriter,
+    as_logged,
     drain_loggers,
     load_run,
     read_run_log,
@@ -47,19 +48,26 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
 
 
-def test_load_run_round_trips_every_signal_of_a_short_run(tmp_path):
+@pytest.mark.parametrize("float32", ["default", "none"])
+def test_load_run_round_trips_every_signal_of_a_short_run(tmp_path, float32):
     """The squat's diagram simulated chunk by chunk, its loggers drained
     into a RunLogWriter (as run_scenario does) while keeping what was
-    drained: load_run gives back every signal, bit for bit, with its
-    sample times, names and units."""
+    drained: load_run gives back every signal, bit for bit (those of the
+    float32 channels rounded to float32, as as_logged rounds them; with
+    log.float32_signals [] every one as it was), with its sample times,
+    names and units."""
     sc = _short("squat", 0.6)
+    if float32 == "none":
+        sc.log.float32_signals = []
+    f32 = set(sc.log.float32_signals)
     built = MakeDiagram(sc)
     sim = Simulator(built.diagram)
     ApplySimulatorConfig(sc.simulator_config, sim)
     writer = RunLogWriter(tmp_path / LOG_FILE, scenario_yaml="name: squat\n")
     fields = signal_fields(built.station.plant, built.teleop.controller)
     for name, logger in built.loggers.items():
-        writer.add_signal(name, logger.get_input_port().size(), fields.get(name))
+        writer.add_signal(name, logger.get_input_port().size(), fields.get(name),
+                          "float32" if name in f32 else "float64")
     kept: dict = {}
     sim.Initialize()
     ctx = sim.get_context()
@@ -76,10 +84,14 @@ def test_load_run_round_trips_every_signal_of_a_short_run(tmp_path):
     assert log.complete and log.summary() == {"completed": True}
     assert log.attachments["scenario.yaml"] == b"name: squat\n"
     assert sorted(k for k in log.signals if not k.endswith(".t")) == sorted(built.loggers)
+    rounded = 0
     for name, parts in kept.items():
         t = np.concatenate([p[0] for p in parts])
         data = np.concatenate([p[1] for p in parts], axis=1)
-        assert _same(log.signals[name], data), name
+        logged = as_logged({name: data}, f32)[name]
+        assert _same(log.signals[name], logged), name
+        rounded += int(np.sum((logged != data) & ~np.isnan(data)))
+        assert log.signals[name].dtype == np.float64
         assert _same(log.signals[f"{name}.t"], t), name
         # every signal at the log period, the operator's segments at the
         # skeleton's (1/32 s: the last sample before 0.6 s at 0.59375 s)
@@ -88,6 +100,7 @@ def test_load_run_round_trips_every_signal_of_a_short_run(tmp_path):
     assert log.fields["plant_state"].units[7:9] == ["rad", "rad"]
     assert log.fields["balance"].names[:2] == ["p_WCoP_x", "p_WCoP_y"]
     assert load_run(tmp_path).keys() == log.signals.keys()
+    assert (rounded > 0) == bool(f32)  # the float32 channels do round
 
     # a plain MCAP reader reads it: CDR messages, float64 t then the rows
     with open(tmp_path / LOG_FILE, "rb") as f:
@@ -98,16 +111,21 @@ def test_load_run_round_trips_every_signal_of_a_short_run(tmp_path):
         topics = {c.topic: c for c in summary.channels.values()}
         assert "/balance" in topics and topics["/balance"].message_encoding == "cdr"
         schema = summary.schemas[topics["/balance"].schema_id]
-        assert schema.encoding == "ros2msg" and b"float64 p_wcom_x  # m" in schema.data
+        vt = "float32" if "balance" in f32 else "float64"
+        assert topics["/balance"].metadata["dtype"] == vt
+        assert schema.encoding == "ros2msg" and b"float64 t  # s" in schema.data
+        assert f"{vt} p_wcom_x  # m".encode() in schema.data
         first = next(reader.iter_messages(topics=["/balance"]))[2]
-        values = np.frombuffer(first.data[4:], "<f8")
-        assert values[0] == 0.0 and _same(values[1:], log.signals["balance"][:, 0].copy())
+        assert np.frombuffer(first.data[4:12], "<f8")[0] == 0.0  # t
+        values = np.frombuffer(first.data[12:], "<f4" if vt == "float32" else "<f8")
+        assert _same(values.astype(float), log.signals["balance"][:, 0].copy())
 
 
 def test_a_run_writes_the_same_signals_as_the_loggers_held(tmp_path):
     """run_scenario's signals.npz and load_run equal the loggers of the same
     diagram simulated without draining (collect_signals, as before the log),
-    every signal bit for bit but the wall-clock timing rows."""
+    every signal bit for bit (the float32 channels' as_logged) but the
+    wall-clock timing rows."""
     sc = _short("squat", 0.6)
     summary = run_scenario(sc, tmp_path / "run", progress=False)
     assert summary["completed"], summary.get("reason")
@@ -123,6 +141,7 @@ def test_a_run_writes_the_same_signals_as_the_loggers_held(tmp_path):
         npz = {k: z[k] for k in z.files}
     assert sorted(before) == sorted(got) == sorted(npz)
     names = built.teleop.controller.status_names()
+    before = as_logged(before, sc.log.float32_signals)
     for key in before:
         a, b, c = before[key], got[key], npz[key]
         rows = [names.index(r) if isinstance(r, str) else r for r in TIMING_ROWS.get(key, [])]

@@ -96,7 +96,7 @@ from .run_folder import (
     atomic_write_npz,
     default_run_dir,
 )
-from .run_log import LOG_FILE, RunLogWriter, run_metadata, write_signals
+from .run_log import LOG_FILE, RunLogWriter, as_logged, run_metadata, write_signals
 from .scenario import Scenario, load_scenario_motion
 from .signal_fields import signal_fields
 from .summary import balance_summary, teleop_summary
@@ -533,14 +533,17 @@ def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[boo
             return None
         signals = to_signals(res, setup)
         signals.update(balance_signals(res, sc, setup))
+        signals = as_logged(signals, sc.log.float32_signals)  # as load_run reads them back
         writer = RunLogWriter(out_dir / LOG_FILE, scenario_yaml=yaml_dump_typed(sc),
                               metadata=run_metadata(sc.name, __version__))
         writer.add_metadata(SKELETON_METADATA,
                             skeleton_view(sc, motion, setup.targets).to_metadata())
         fields = signal_fields(setup.plant, setup.controller)
+        float32 = set(sc.log.float32_signals)
         for name in signals:
             if not name.endswith(".t"):
-                writer.add_signal(name, int(signals[name].shape[0]), fields.get(name))
+                writer.add_signal(name, int(signals[name].shape[0]), fields.get(name),
+                                  "float32" if name in float32 else "float64")
         write_signals(writer, signals, sc.log.chunk_s)
         ticks = len(res["t"]) - 1
         summary.update({

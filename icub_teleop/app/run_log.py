@@ -5,9 +5,12 @@ The file is ``<run>/log.mcap``, MCAP (https://mcap.dev/spec), which Foxglove
 and the ROS 2 tools read:
 - one channel per signal, topic ``/<name>``, message encoding ``cdr``,
   schema encoding ``ros2msg``: ``float64 t`` (the sample's simulated time
-  [s], exact) then one ``float64`` field per row of the signal, named, its
-  unit in a comment. The channel's metadata holds the same as JSON:
-  ``names``, ``units`` (lists, one per row) and ``rows``.
+  [s], exact) then one field per row of the signal, named, its unit in a
+  comment, of the channel's value type: ``float64``, or ``float32`` for the
+  signals `LogConfig.float32_signals` names (the values rounded to nearest,
+  7 significant digits). The channel's metadata holds the same as JSON:
+  ``names``, ``units`` (lists, one per row), ``rows`` and ``dtype``
+  (``float64`` when absent).
 - one message per sample; log and publish time = round(t * 1e9) [ns of
   simulated time].
 - chunks compressed with zstd, each holding the samples of at most
@@ -23,8 +26,10 @@ and the ROS 2 tools read:
 VectorLogSinks hold into it and clears them, so that a run keeps at most one
 chunk of samples in memory whatever its length. `read_run_log` reads
 everything back, `load_run(run_dir)` the signals in the layout of
-signals.npz: ``(rows, N)`` arrays by name, ``<name>.t`` their sample times
-[s] (bit for bit the values the loggers held).
+signals.npz: ``(rows, N)`` float64 arrays by name, ``<name>.t`` their sample
+times [s]: bit for bit the values the loggers held, those of a float32
+channel rounded to float32 (`as_logged` rounds signals held in memory the
+same way).
 """
 
 import json
@@ -65,14 +70,14 @@ from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from ..errors import RunFolderError
 from .run_folder import json_default
 
-__all__ = ["LOG_FILE", "RunLog", "RunLogWriter", "SignalFields", "drain_loggers", "load_run",
-           "read_run_log", "read_run_metadata", "write_signals"]
+__all__ = ["LOG_FILE", "RunLog", "RunLogWriter", "SignalFields", "as_logged", "drain_loggers",
+           "load_run", "read_run_log", "read_run_metadata", "write_signals"]
 
 LOG_FILE = "log.mcap"
 _MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 _CDR_LE = b"\x00\x01\x00\x00"  # CDR encapsulation header, little-endian
 _PREFIX = 1 + 8 + 2 + 4 + 8 + 8  # a message record's opcode, length, channel, sequence, times
-_ZSTD_LEVEL = 2  # fast; higher levels barely shrink the float64 noise of the physics
+_ZSTD_LEVEL = 6  # on the writer thread; the size per level: docs/robustness.md
 _QUEUE_CHUNKS = 8  # records waiting for the writer thread
 _NS = 1e9
 
@@ -103,21 +108,37 @@ def _field_name(text: str, taken: set) -> str:
     return name
 
 
-def ros2msg_schema(name: str, fields: SignalFields) -> bytes:
+_VALUE_TYPES = {"float64": "<f8", "float32": "<f4"}  # ros2msg type -> numpy
+
+
+def ros2msg_schema(name: str, fields: SignalFields, value_type: str = "float64") -> bytes:
     taken: set = set()
     lines = [f"# {name}: one sample of the signal; t is its simulated time",
              "float64 t  # s"]
     for label, unit in zip(fields.names, fields.units):
         fname = _field_name(label, taken)
-        lines.append(f"float64 {fname}" + (f"  # {unit}" if unit else ""))
+        lines.append(f"{value_type} {fname}" + (f"  # {unit}" if unit else ""))
     return ("\n".join(lines) + "\n").encode()
 
 
-def _message_dtype(rows: int) -> np.dtype:
-    """One message record of a signal with `rows` rows, packed."""
+def _message_dtype(rows: int, value_type: str = "float64") -> np.dtype:
+    """One message record of a signal with `rows` rows of `value_type`
+    (float64 or float32; CDR aligns each to its size, which t, 8 bytes after
+    the encapsulation header, keeps), packed."""
     return np.dtype([("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"),
                      ("log_time", "<u8"), ("publish_time", "<u8"), ("cdr", "V4"),
-                     ("t", "<f8"), ("x", "<f8", (rows,))])
+                     ("t", "<f8"), ("x", _VALUE_TYPES[value_type], (rows,))])
+
+
+def as_logged(signals: dict, float32_signals: Iterable[str]) -> dict:
+    """signals ((rows, N) arrays by name, as signals.npz) with those named in
+    float32_signals rounded to float32 as their channels store them (float64
+    arrays); the others unchanged (the same objects)."""
+    out = dict(signals)
+    for name in float32_signals:
+        if name in out:
+            out[name] = np.asarray(out[name], dtype=np.float32).astype(np.float64)
+    return out
 
 
 @dataclass
@@ -127,6 +148,7 @@ class _Channel:
     rows: int
     dtype: np.dtype
     count: int = 0  # messages written
+    value_type: str = "float64"
 
 
 class RunLogWriter:
@@ -136,7 +158,8 @@ class RunLogWriter:
     in the file: the file is at most one chunk behind the run loop (a slow
     disk slows the run down, it never grows the memory).
 
-    add_signal(name, rows, fields): declare a signal (before its first write);
+    add_signal(name, rows, fields, value_type): declare a signal (before its
+      first write), its rows float64 or float32;
     write(name, t, data): t (N,) [s], data (rows, N): appended to the chunk
       in progress;
     flush(): the chunk in progress written and flushed (call it at most
@@ -246,23 +269,29 @@ class RunLogWriter:
             self._last_fsync = now
 
     # ---- the run loop's calls
-    def add_signal(self, name: str, rows: int, fields: Optional[SignalFields] = None) -> None:
+    def add_signal(self, name: str, rows: int, fields: Optional[SignalFields] = None,
+                   value_type: str = "float64") -> None:
         if name in self._channels:
             return
+        if value_type not in _VALUE_TYPES:
+            raise ValueError(f"signal {name}: value type {value_type!r}, expected one of "
+                             f"{sorted(_VALUE_TYPES)}")
         fields = fields if fields is not None and len(fields.names) == rows \
             else SignalFields.generic(rows)
         schema = Schema(id=len(self._schemas) + 1, name=f"icub_teleop/{name}",
-                        encoding="ros2msg", data=ros2msg_schema(name, fields))
+                        encoding="ros2msg", data=ros2msg_schema(name, fields, value_type))
         channel = Channel(id=len(self._channel_records) + 1, topic=f"/{name}",
                           message_encoding="cdr", schema_id=schema.id,
                           metadata={"signal": name, "rows": str(rows),
                                     "names": json.dumps(fields.names),
-                                    "units": json.dumps(fields.units)})
+                                    "units": json.dumps(fields.units),
+                                    "dtype": value_type})
         self._submit(self._write_record, schema, None)
         self._submit(self._write_record, channel, None)
         self._schemas.append(schema)
         self._channel_records.append(channel)
-        self._channels[name] = _Channel(channel.id, name, rows, _message_dtype(rows))
+        self._channels[name] = _Channel(channel.id, name, rows,
+                                        _message_dtype(rows, value_type), value_type=value_type)
         self._counts[channel.id] = 0
 
     def add_metadata(self, name: str, data: dict) -> None:
@@ -294,7 +323,7 @@ class RunLogWriter:
         rec["publish_time"] = ns
         rec["cdr"] = np.frombuffer(_CDR_LE, dtype="V4")[0]
         rec["t"] = t
-        rec["x"] = np.asarray(data, dtype=float).T
+        rec["x"] = np.asarray(data, dtype=float).T  # rounded to nearest into a float32 channel
         ch.count += n
         self._counts[ch.id] += n
         self._messages += n
@@ -418,7 +447,8 @@ def drain_loggers(loggers: dict, context, writer: Optional[RunLogWriter],
 
 def write_signals(writer: RunLogWriter, signals: dict, chunk_s: float) -> None:
     """Signals held in memory ((rows, N) and `<name>.t`, as signals.npz)
-    into `writer`, one chunk per chunk_s [s] of simulated time."""
+    into `writer`, one chunk per chunk_s [s] of simulated time (a signal not
+    declared with add_signal before: float64, generic names)."""
     names = [k for k in signals if not k.endswith(".t")]
     for name in names:
         writer.add_signal(name, int(signals[name].shape[0]))
@@ -507,7 +537,11 @@ def read_run_log(path: Path, names: Optional[Iterable[str]] = None) -> RunLog:
                 if isinstance(record, Channel):
                     rows = int(record.metadata.get("rows", "0"))
                     name = record.metadata.get("signal", record.topic.lstrip("/"))
-                    channels[record.id] = _Channel(record.id, name, rows, _message_dtype(rows))
+                    vt = record.metadata.get("dtype", "float64")
+                    if vt not in _VALUE_TYPES:
+                        continue  # not a channel of ours: its messages are skipped
+                    channels[record.id] = _Channel(record.id, name, rows,
+                                                   _message_dtype(rows, vt), value_type=vt)
                     names_ = json.loads(record.metadata.get("names", "[]"))
                     units = json.loads(record.metadata.get("units", "[]"))
                     out.fields[name] = SignalFields(names_, units)

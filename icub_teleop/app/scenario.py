@@ -76,6 +76,14 @@ class LogConfig:
     stage_stamps: log the wall-clock time at which each stage handled the
       operator's sample (app/stage_stamps.py, signal `stage_stamps`):
       "live" (live runs only), "always" or "never".
+    float32_signals: the signals whose channels store float32 (7
+      significant digits: 0.1 µm at 1 m, 0.1 µrad at 1 rad, 0.03 mN at
+      300 N), the others float64. By default the plant's state, the
+      command, the balance monitor's figures and the measured support
+      polygon: physical quantities whose further float64 digits are the
+      simulation's own noise, which no compressor shrinks (they are most of
+      the log). Clocks (stage_stamps: seconds since 1970) and counters stay
+      float64. [] logs every signal bit for bit.
     """
 
     period_s: float = 0.004
@@ -84,6 +92,8 @@ class LogConfig:
     replay_max_s: float = 120.0
     plots: bool = True
     stage_stamps: str = "live"
+    float32_signals: list[str] = field(default_factory=lambda: [
+        "plant_state", "q_cmd", "balance", "support_polygon"])
 
 
 @dataclass
