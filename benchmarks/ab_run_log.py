@@ -56,8 +56,9 @@ def main(argv=None) -> int:
             writer = RunLogWriter(folder / LOG_FILE)
             fields = signal_fields(built.station.plant,
                                    built.teleop.controller if built.teleop else None)
-            for name, logger in built.loggers.items():
-                writer.add_signal(name, logger.get_input_port().size(), fields.get(name))
+            writer.add_signals({name: logger.get_input_port().size()
+                                for name, logger in built.loggers.items()},
+                               fields, load_scenario(args.scenario).log.float32_signals)
         wall = {k: 0.0 for k in runs}
         order = list(runs)
         t = 0.0

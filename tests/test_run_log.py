@@ -65,9 +65,8 @@ def test_load_run_round_trips_every_signal_of_a_short_run(tmp_path, float32):
     ApplySimulatorConfig(sc.simulator_config, sim)
     writer = RunLogWriter(tmp_path / LOG_FILE, scenario_yaml="name: squat\n")
     fields = signal_fields(built.station.plant, built.teleop.controller)
-    for name, logger in built.loggers.items():
-        writer.add_signal(name, logger.get_input_port().size(), fields.get(name),
-                          "float32" if name in f32 else "float64")
+    writer.add_signals({name: logger.get_input_port().size()
+                        for name, logger in built.loggers.items()}, fields, f32)
     kept: dict = {}
     sim.Initialize()
     ctx = sim.get_context()
@@ -99,6 +98,9 @@ def test_load_run_round_trips_every_signal_of_a_short_run(tmp_path, float32):
             19 * sc.visualizer.period_s if name == "human_segments" else 0.6)
     assert log.fields["plant_state"].units[7:9] == ["rad", "rad"]
     assert log.fields["balance"].names[:2] == ["p_WCoP_x", "p_WCoP_y"]
+    phase = log.fields["support_phase"]
+    assert phase.names[:2] == ["phase", "stance"] and phase.units[-1] == "m"  # sag_m
+    assert log.fields["contact_mask"].names[4] == "r_sole_corner_0"
     assert load_run(tmp_path).keys() == log.signals.keys()
     assert (rounded > 0) == bool(f32)  # the float32 channels do round
 

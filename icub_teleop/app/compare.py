@@ -197,6 +197,8 @@ class CompareMode:
     kinematic: scenario.kinematic (None: the scenario's).
     task_weights: the controller tasks' weights by task name ({}: the
       scenario's).
+    com_feedback_gain_per_s: scenario.zmp.com_feedback_gain_per_s, the
+      single-support measured CoM feedback (None: the scenario's).
     """
 
     description: str = ""
@@ -207,6 +209,7 @@ class CompareMode:
     orthogonal_reference: str = ""
     kinematic: Optional[bool] = None
     task_weights: dict[str, float] = field(default_factory=dict)
+    com_feedback_gain_per_s: Optional[float] = None
 
     def apply(self, scenario: Scenario) -> Scenario:
         """A copy of `scenario` with this mode's overrides, validated."""
@@ -223,6 +226,8 @@ class CompareMode:
             sc.kinematic = self.kinematic
         for task, w in self.task_weights.items():
             sc.controller.tasks[task].weight = float(w)
+        if self.com_feedback_gain_per_s is not None:
+            sc.zmp.com_feedback_gain_per_s = float(self.com_feedback_gain_per_s)
         sc.validate()
         return sc
 
@@ -249,6 +254,10 @@ MODES: dict[str, CompareMode] = {
     "raw_kinematic": CompareMode("raw without physics: the controller's own model, "
                                  "ideal position control", zmp_correction=False,
                                  com_clamp=False, kinematic=True),
+    # the single-support measured CoM feedback, off as shipped
+    "com_feedback": CompareMode("correction, with the single-support measured CoM "
+                                "feedback (zmp.com_feedback_gain_per_s 2)",
+                                com_feedback_gain_per_s=2.0),
 }
 DEFAULT_MODES = ("correction", "no_correction", "raw", "paper_stack")
 
@@ -563,7 +572,8 @@ def mode_figures(rows: list[dict], take_dir: Path) -> None:
     if not rows:
         return
     colours = dict(zip(MODES, ("tab:blue", "tab:orange", "tab:red", "tab:green",
-                               "tab:purple", "tab:brown", "tab:gray")))
+                               "tab:purple", "tab:brown", "tab:gray", "tab:olive",
+                               "tab:cyan")))
     fig5, ax = plt.subplots(figsize=(6.5, 5.5))
     fig6, axes6 = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
     drew_poly = False

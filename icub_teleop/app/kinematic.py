@@ -539,11 +539,8 @@ def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[boo
         writer.add_metadata(SKELETON_METADATA,
                             skeleton_view(sc, motion, setup.targets).to_metadata())
         fields = signal_fields(setup.plant, setup.controller)
-        float32 = set(sc.log.float32_signals)
-        for name in signals:
-            if not name.endswith(".t"):
-                writer.add_signal(name, int(signals[name].shape[0]), fields.get(name),
-                                  "float32" if name in float32 else "float64")
+        writer.add_signals({name: x.shape[0] for name, x in signals.items()
+                            if not name.endswith(".t")}, fields, sc.log.float32_signals)
         write_signals(writer, signals, sc.log.chunk_s)
         ticks = len(res["t"]) - 1
         summary.update({

@@ -135,10 +135,9 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
                               metadata=run_metadata(scenario.name, __version__))
         fields = signal_fields(built.station.plant,
                                built.teleop.controller if built.teleop is not None else None)
-        float32 = set(scenario.log.float32_signals)
-        for name, logger in built.loggers.items():
-            writer.add_signal(name, logger.get_input_port().size(), fields.get(name),
-                              "float32" if name in float32 else "float64")
+        writer.add_signals({name: logger.get_input_port().size()
+                            for name, logger in built.loggers.items()},
+                           fields, scenario.log.float32_signals)
         if built.skeleton is not None:
             writer.add_metadata(SKELETON_METADATA, built.skeleton.to_metadata())
         simulator = Simulator(built.diagram)

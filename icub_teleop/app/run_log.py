@@ -70,14 +70,14 @@ from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from ..errors import RunFolderError
 from .run_folder import json_default
 
-__all__ = ["LOG_FILE", "RunLog", "RunLogWriter", "SignalFields", "as_logged", "drain_loggers",
-           "load_run", "read_run_log", "read_run_metadata", "write_signals"]
+__all__ = ["LOG_FILE", "ZSTD_LEVEL", "RunLog", "RunLogWriter", "SignalFields", "as_logged",
+           "drain_loggers", "load_run", "read_run_log", "read_run_metadata", "write_signals"]
 
 LOG_FILE = "log.mcap"
 _MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 _CDR_LE = b"\x00\x01\x00\x00"  # CDR encapsulation header, little-endian
 _PREFIX = 1 + 8 + 2 + 4 + 8 + 8  # a message record's opcode, length, channel, sequence, times
-_ZSTD_LEVEL = 6  # on the writer thread; the size per level: docs/robustness.md
+ZSTD_LEVEL = 6  # the chunks' (on the writer thread); the size per level: docs/robustness.md
 _QUEUE_CHUNKS = 8  # records waiting for the writer thread
 _NS = 1e9
 
@@ -159,7 +159,7 @@ class RunLogWriter:
     disk slows the run down, it never grows the memory).
 
     add_signal(name, rows, fields, value_type): declare a signal (before its
-      first write), its rows float64 or float32;
+      first write), its rows float64 or float32; add_signals: several;
     write(name, t, data): t (N,) [s], data (rows, N): appended to the chunk
       in progress;
     flush(): the chunk in progress written and flushed (call it at most
@@ -170,8 +170,10 @@ class RunLogWriter:
     """
 
     def __init__(self, path: Path, *, scenario_yaml: Optional[str] = None,
-                 metadata: Optional[dict] = None, fsync_period_s: float = 1.0):
+                 metadata: Optional[dict] = None, fsync_period_s: float = 1.0,
+                 zstd_level: int = ZSTD_LEVEL):
         self.path = Path(path)
+        self._zstd_level = int(zstd_level)
         self._f = open(self.path, "wb")
         self._channels: dict[str, _Channel] = {}
         self._schemas: list[Schema] = []
@@ -204,7 +206,7 @@ class RunLogWriter:
 
     # ---- the writer thread: owns the file
     def _run(self) -> None:
-        self._compress = zstandard.ZstdCompressor(level=_ZSTD_LEVEL)  # this thread's
+        self._compress = zstandard.ZstdCompressor(level=self._zstd_level)  # this thread's
         while True:
             item = self._queue.get()
             if item is None:
@@ -293,6 +295,17 @@ class RunLogWriter:
         self._channels[name] = _Channel(channel.id, name, rows,
                                         _message_dtype(rows, value_type), value_type=value_type)
         self._counts[channel.id] = 0
+
+    def add_signals(self, rows: dict, fields: Optional[dict] = None,
+                    float32_signals: Iterable[str] = ()) -> None:
+        """add_signal for each name -> rows of `rows`: its fields from
+        `fields` (by name; generic when absent), float32 if named in
+        float32_signals (LogConfig.float32_signals), else float64."""
+        fields = fields or {}
+        float32 = set(float32_signals)
+        for name, n in rows.items():
+            self.add_signal(name, int(n), fields.get(name),
+                            "float32" if name in float32 else "float64")
 
     def add_metadata(self, name: str, data: dict) -> None:
         record = Metadata(name=name, metadata={str(k): str(v) for k, v in data.items()})
