@@ -22,6 +22,7 @@ from icub_teleop.app.scenario import load_scenario
 from icub_teleop.balance.correction import ZmpCorrection
 from icub_teleop.balance.lipm import lipm_gain
 from icub_teleop.balance.monitor import SLICES as BAL
+from icub_teleop.geometry.polygon import signed_distance
 
 
 def _run_measured_v(cfg, D, poly, v_meas):
@@ -89,11 +90,42 @@ def _sagging_robot(cfg, D, poly, sag: np.ndarray, ticks: int, single_support: bo
     c = D.copy()
     hist = []
     for _ in range(ticks):
-        p_cmd, v_cmd = s.command()
+        p_cmd, v_cmd = corr.command(s)
         c = c + (p_cmd + sag - c) * min(10.0 * T, 1.0)
         s = corr.tick(s, D, np.r_[c, H_COM, 0.0, 0.0, 0.0], poly, single_support=single_support)
         hist.append((s, c.copy()))
     return hist
+
+
+def test_planned_com_feedback_puts_the_offset_into_the_reference_with_its_zmp_inside():
+    """com_feedback_planned: the robot's CoM ends on the desired one as
+    without planning, but the offset is in the corrected reference (the
+    command is the reference) and every tick's ZMP of it is inside the
+    single-support polygon; a sag larger than the polygons leave room for
+    stops the reference at the capture polygon's edge."""
+    poly = POLYGONS["single_left"]
+    centre = np.array([0.0, 0.07])
+    sag = np.array([0.003, 0.001])
+    cfg = zmp_test_config(com_feedback_gain_per_s=2.0, com_feedback_planned=True,
+                          single_support_margin_m=0.03, single_support_margin_y_m=0.012)
+    corr = ZmpCorrection(cfg)
+    P = corr.shrunk_polygon(poly, single_support=True)
+    hist = _sagging_robot(cfg, centre, poly, sag, 1500, single_support=True)
+    s, c = hist[-1]
+    np.testing.assert_allclose(c, centre, atol=1e-5)  # the robot's CoM on the desired
+    np.testing.assert_allclose(s.p_offset, -sag, atol=1e-5)
+    np.testing.assert_allclose(s.p_WCoM, centre - sag, atol=1e-5)  # the reference carries it
+    p_cmd, v_cmd = corr.command(s)
+    assert np.array_equal(p_cmd, s.p_WCoM) and np.array_equal(v_cmd, s.v_WCoM)
+    assert min(signed_distance(P, st.p_WZmp) for st, _ in hist) >= -1e-9
+    # 6 mm sideways: centre + 6 mm is beyond the capture polygon
+    Pc = corr.capture_polygon(P)
+    assert signed_distance(Pc, centre + np.array([-0.002, 0.006])) < 0
+    big = _sagging_robot(cfg, centre, poly, np.array([0.002, -0.006]), 1500, single_support=True)
+    assert min(signed_distance(P, st.p_WZmp) for st, _ in big) >= -1e-9
+    assert min(signed_distance(Pc, st.p_WCoM) for st, _ in big) >= -1e-9
+    assert abs(signed_distance(Pc, big[-1][0].p_WCoM)) < 1e-4  # on its edge
+    assert np.linalg.norm(big[-1][1] - centre) > 2e-3  # the robot short of the desired
 
 
 def test_single_support_com_feedback_moves_the_sagging_robot_onto_the_reference():
@@ -121,7 +153,7 @@ def test_single_support_com_feedback_moves_the_sagging_robot_onto_the_reference(
         st = corr.tick(st, centre, np.r_[centre, H_COM, 0, 0, 0], POLYGONS["double_aligned"])
     np.testing.assert_allclose(st.p_offset, s.p_offset * (1.0 - T / cfg.com_feedback_release_s) ** n,
                                rtol=1e-9)
-    np.testing.assert_allclose(st.command()[0], st.p_WCoM + st.p_offset)
+    np.testing.assert_allclose(corr.command(st)[0], st.p_WCoM + st.p_offset)
 
 
 def _n_squat(shared_data, source: str):

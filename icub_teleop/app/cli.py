@@ -152,7 +152,7 @@ def _add_compare(sub):
                    help="with --input: comma-separated modes (default correction,"
                         "no_correction,raw,paper_stack; also raw_paper_stack, "
                         "raw_paper_feet_line, raw_paper_com_weight_1, raw_kinematic, "
-                        "com_feedback)")
+                        "com_feedback, com_feedback_planned)")
     p.add_argument("--speed", type=float, default=1.0,
                    help="with --input: play the recordings this many times faster")
     p.add_argument("--start", type=float, default=None, help="with --input: window start [s]")

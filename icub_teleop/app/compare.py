@@ -198,7 +198,9 @@ class CompareMode:
     task_weights: the controller tasks' weights by task name ({}: the
       scenario's).
     com_feedback_gain_per_s: scenario.zmp.com_feedback_gain_per_s, the
-      single-support measured CoM feedback (None: the scenario's).
+      single-support measured CoM feedback (None: the scenario's);
+      com_feedback_planned: scenario.zmp.com_feedback_planned (None: the
+      scenario's).
     """
 
     description: str = ""
@@ -210,6 +212,7 @@ class CompareMode:
     kinematic: Optional[bool] = None
     task_weights: dict[str, float] = field(default_factory=dict)
     com_feedback_gain_per_s: Optional[float] = None
+    com_feedback_planned: Optional[bool] = None
 
     def apply(self, scenario: Scenario) -> Scenario:
         """A copy of `scenario` with this mode's overrides, validated."""
@@ -228,6 +231,8 @@ class CompareMode:
             sc.controller.tasks[task].weight = float(w)
         if self.com_feedback_gain_per_s is not None:
             sc.zmp.com_feedback_gain_per_s = float(self.com_feedback_gain_per_s)
+        if self.com_feedback_planned is not None:
+            sc.zmp.com_feedback_planned = bool(self.com_feedback_planned)
         sc.validate()
         return sc
 
@@ -257,7 +262,11 @@ MODES: dict[str, CompareMode] = {
     # the single-support measured CoM feedback, off as shipped
     "com_feedback": CompareMode("correction, with the single-support measured CoM "
                                 "feedback (zmp.com_feedback_gain_per_s 2)",
-                                com_feedback_gain_per_s=2.0),
+                                com_feedback_gain_per_s=2.0, com_feedback_planned=False),
+    "com_feedback_planned": CompareMode("com_feedback with its offset planned by the ZMP "
+                                        "QP (zmp.com_feedback_planned)",
+                                        com_feedback_gain_per_s=2.0,
+                                        com_feedback_planned=True),
 }
 DEFAULT_MODES = ("correction", "no_correction", "raw", "paper_stack")
 

@@ -75,7 +75,12 @@ Formulation choices (the config's switches):
   decays to zero with `com_feedback_release_s`. The reference itself (its
   LIPM, the QP) is not changed: the offset only moves the robot's CoM onto
   it, slowly (a quasi-static sag, not the dynamics: K well below the CoM
-  task's gain). State p_offset, v_offset; `CorrectorState.command()`.
+  task's gain). State p_offset, v_offset; `ZmpCorrection.command(state)`.
+  With `com_feedback_planned` the offset goes into the QP instead: the
+  desired CoM the tick corrects is d + δ (its velocity with δ̇), so the
+  reference carries the offset with its ZMP inside the polygon, the
+  command is the reference, and the error integrated is the measured CoM's
+  against the reference without the offset (c_measured − (c_reference − δ)).
 
 The tick holds the last safe reference (never outputs garbage) on
 non-finite input, a degenerate polygon or a failed solve, and counts it in
@@ -148,10 +153,6 @@ class CorrectorState:
 
     SIZE = 21
 
-    def command(self) -> tuple[np.ndarray, np.ndarray]:
-        """(p, v): the CoM command for the controller, the corrected
-        reference plus the measured CoM feedback's offset [m, m/s]."""
-        return self.p_WCoM + self.p_offset, self.v_WCoM + self.v_offset
 
     def to_vector(self) -> np.ndarray:
         """(SIZE,) the state as the LeafSystem's discrete state (from_vector's layout)."""
@@ -200,6 +201,14 @@ class ZmpCorrection:
         self._capture: dict[tuple[bytes, float], SupportPolygon] = {}
         self._last_capture: tuple | None = None
         self.last_error: str = ""
+
+    def command(self, s: CorrectorState) -> tuple[np.ndarray, np.ndarray]:
+        """(p, v): the CoM command for the controller [m, m/s]: the
+        corrected reference, plus the measured CoM feedback's offset unless
+        the QP plans with it (config.com_feedback_planned)."""
+        if self.config.com_feedback_planned:
+            return s.p_WCoM, s.v_WCoM
+        return s.p_WCoM + s.p_offset, s.v_WCoM + s.v_offset
 
     # -- helpers ----------------------------------------------------------
     def margin_xy(self, single_support: bool = False):
@@ -302,6 +311,8 @@ class ZmpCorrection:
         h = float(m[2])
         h_ok = math.isfinite(h) and h >= cfg.min_com_height_m
 
+        if cfg.enabled and cfg.com_feedback_planned:
+            d = d + s.p_offset  # the feedback's offset planned with (module docstring)
         v_fd = (d - s.p_WCoM_desired_prev) / T
         if not cfg.enabled:
             # Pass-through; the reported ZMP is the desired motion's LIPM ZMP.
@@ -396,7 +407,7 @@ class ZmpCorrection:
         T = cfg.period_s
         off = s.p_offset
         if single_support and cfg.com_feedback_gain_per_s > 0.0:
-            e = m[0:2] - s.p_WCoM
+            e = m[0:2] - (s.p_WCoM - off if cfg.com_feedback_planned else s.p_WCoM)
             if not np.isfinite(e).all():
                 return off.copy(), np.zeros(2)
             new = np.clip(off - cfg.com_feedback_gain_per_s * T * e,

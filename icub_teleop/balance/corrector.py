@@ -123,7 +123,9 @@ class ZmpCorrectorConfig:
       measured CoM feedback of single support (:mod:`.correction`): the
       integral gain [1/s] of the offset added to the command, its bound per
       axis [m], and its decay time constant in double support [s]; a gain
-      of 0 turns it off.
+      of 0 turns it off. com_feedback_planned: the offset goes into the
+      QP's desired CoM (the reference carries it, its ZMP inside the
+      polygon) instead of onto the command after the QP.
     """
 
     enabled: bool = True
@@ -148,6 +150,7 @@ class ZmpCorrectorConfig:
     com_feedback_gain_per_s: float = 0.0
     com_feedback_max_m: float = 0.01
     com_feedback_release_s: float = 1.0
+    com_feedback_planned: bool = False
 
     def validate(self) -> None:
         """Raises BalanceConfigError naming the first bad field."""
@@ -250,8 +253,10 @@ class ZmpCorrector(LeafSystem):
             self.DeclareVectorOutputPort(
                 name, sl.stop - sl.start, self._copier(sl), prerequisites_of_calc=state_only)
         for name, a, b in (("p_WCoM_command", 0, 17), ("v_WCoM_command", 2, 19)):
-            self.DeclareVectorOutputPort(name, 2, self._adder(a, b),
-                                         prerequisites_of_calc=state_only)
+            # ZmpCorrection.command: the reference, plus the offset unless planned with
+            calc = (self._copier(slice(a, a + 2)) if self.config.com_feedback_planned
+                    else self._adder(a, b))
+            self.DeclareVectorOutputPort(name, 2, calc, prerequisites_of_calc=state_only)
         self.DeclareVectorOutputPort("status", 4, self._calc_status,
                                      prerequisites_of_calc=state_only)
         self.DeclareVectorOutputPort("diagnostics", 4, self._calc_diagnostics,
