@@ -5,7 +5,10 @@ run writes them.
 
     .venv/bin/python -m benchmarks.log_size RUN_DIR [--levels 2,6,9]
 
-Variants: every channel float64 (bit for bit), and the scenario's
+Variants: every channel float64 (bit for bit; only from a log that holds
+every channel in float64, i.e. one written with `log.float32_signals: []`
+or before that setting existed: float32-rounded values written as float64
+compress better than the simulation's own), and the scenario's
 `log.float32_signals` in float32 (the shipped default), each at every
 level; the run's own log.mcap for reference. A run whose folder holds a
 soak's live session (`python -m benchmarks.soak`) gives the figure that
@@ -57,9 +60,13 @@ def main(argv=None) -> int:
           f"| zstd level | GB per simulated hour |")
     print("| --- | --- | --- |")
     print(f"| the run's own log.mcap | | {(run / LOG_FILE).stat().st_size * per_hour:.3f} |")
-    variants = (("every channel float64", set()),
-                ("log.float32_signals in float32: " + ", ".join(sc.log.float32_signals),
-                 set(sc.log.float32_signals)))
+    variants = [("log.float32_signals in float32: " + ", ".join(sc.log.float32_signals),
+                 set(sc.log.float32_signals))]
+    stored32 = sorted(n for n, vt in log.value_types.items() if vt == "float32")
+    if stored32:
+        print(f"(no float64 variant: the log holds {', '.join(stored32)} in float32)")
+    else:
+        variants.insert(0, ("every channel float64", set()))
     with tempfile.TemporaryDirectory() as tmp:
         for label, f32 in variants:
             for level in (int(x) for x in args.levels.split(",")):

@@ -488,6 +488,7 @@ class RunLog:
 
     signals: (rows, N) arrays by name and `<name>.t` [s] (signals.npz's layout);
     fields: names and units of each signal's rows;
+    value_types: each signal's channel value type ("float64", "float32");
     attachments: by name (scenario.yaml, summary.json when the run ended);
     metadata: by record name;
     complete: the file has its footer (the run's wrap-up closed it);
@@ -496,6 +497,7 @@ class RunLog:
 
     signals: dict = field(default_factory=dict)
     fields: dict = field(default_factory=dict)
+    value_types: dict = field(default_factory=dict)
     attachments: dict = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)
     complete: bool = False
@@ -558,6 +560,7 @@ def read_run_log(path: Path, names: Optional[Iterable[str]] = None) -> RunLog:
                     names_ = json.loads(record.metadata.get("names", "[]"))
                     units = json.loads(record.metadata.get("units", "[]"))
                     out.fields[name] = SignalFields(names_, units)
+                    out.value_types[name] = vt
                     if wanted is None or name in wanted:
                         blocks.setdefault(name, [])
                 elif isinstance(record, Chunk):
