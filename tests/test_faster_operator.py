@@ -40,7 +40,9 @@ def test_faster_operator_is_followed_within_the_limits_and_lags(shared_data, tmp
     # the references ask for more than the limits allow only when faster
     assert slow["reference_speed_fraction_of_limit"]["max"] < 1.0
     assert fast["reference_speed_fraction_of_limit"]["max"] > 1.5
-    v_limit = _v_limit()
+    # the command as logged (float32: LogConfig.float32_signals) against the
+    # limits rounded the same way (monotonic: a command at a limit stays at it)
+    v_limit = np.asarray(_v_limit(), np.float32).astype(float)
     for k in (1.0, 3.0):
         v_cmd = np.load(tmp_path / f"x{k:g}" / "signals.npz")["q_cmd"][32:64]
         fraction = np.abs(v_cmd).max(axis=1) / v_limit

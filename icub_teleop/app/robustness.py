@@ -104,13 +104,21 @@ def input_events(signals: dict) -> list[tuple[str, float, float]]:
 
 def command_summary(signals: dict, q_lower: np.ndarray, q_upper: np.ndarray,
                     v_limit: np.ndarray, config: SafetyConfig,
-                    joint_names: Optional[list[str]] = None) -> dict:
+                    joint_names: Optional[list[str]] = None,
+                    logged_float32: bool = False) -> dict:
     """The safety envelope of the commands sent to the robot (see module).
     The velocity steps are reported over the whole run and over each input
-    event (input_events; an interruption from 50 ms before it starts)."""
+    event (input_events; an interruption from 50 ms before it starts).
+    logged_float32: q_cmd was logged as float32 (LogConfig.float32_signals);
+    the limits are then rounded to float32 the same way before the
+    comparison (rounding to nearest is monotonic: a command within a limit
+    is within it after both are rounded, and one at it stays at it)."""
     q_cmd = np.asarray(signals["q_cmd"], dtype=float)
     t = np.asarray(signals["q_cmd.t"], dtype=float)
     q, v = q_cmd[:32].T, q_cmd[32:64].T
+    if logged_float32:
+        q_lower, q_upper, v_limit = (np.asarray(x, np.float32).astype(float)
+                                     for x in (q_lower, q_upper, v_limit))
     finite = bool(np.isfinite(q_cmd).all())
     tol = 1e-9
     inside_range = bool(np.all((q >= q_lower[None] - tol) & (q <= q_upper[None] + tol)))

@@ -343,7 +343,8 @@ def teleop_run_summary(built: BuiltDiagram, signals: dict, scenario: Scenario) -
     reached = (float(t[-1]) if t.size else 0.0) - max(scenario.motion.hold_start_s, 0.0)
     out["input"].update(input_summary(signals, built.teleop.source, until_s=reached))
     out["command"] = command_summary(signals, icub.q_lower, icub.q_upper, icub.v_limit,
-                                     scenario.safety, list(JOINT_NAMES))
+                                     scenario.safety, list(JOINT_NAMES),
+                                     "q_cmd" in scenario.log.float32_signals)
     return out
 
 
@@ -365,7 +366,8 @@ def rebuilt_summary(signals: dict, scenario: Scenario, run_dir: str) -> dict:
         out.update(teleop_summary(signals, scenario, icub))
         out["input"].update(input_summary(signals))
         out["command"] = command_summary(signals, icub.q_lower, icub.q_upper, icub.v_limit,
-                                         scenario.safety, list(JOINT_NAMES))
+                                         scenario.safety, list(JOINT_NAMES),
+                                         "q_cmd" in scenario.log.float32_signals)
     return out
 
 
