@@ -81,9 +81,10 @@ class LogConfig:
       300 N), the others float64. By default the plant's state, the
       command, the balance monitor's figures and the measured support
       polygon: physical quantities whose further float64 digits are the
-      simulation's own noise, which no compressor shrinks (they are most of
-      the log). Clocks (stage_stamps: seconds since 1970) and counters stay
-      float64. [] logs every signal bit for bit.
+      simulation's own noise, which no compressor shrinks (the log's size
+      by value type: docs/robustness.md). Clocks (stage_stamps: seconds
+      since 1970) and counters stay float64. [] logs every signal bit for
+      bit.
     """
 
     period_s: float = 0.004
