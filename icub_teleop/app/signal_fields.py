@@ -6,6 +6,7 @@ from typing import Optional
 
 from ..balance.monitor import SLICES as BALANCE_SLICES
 from ..balance.support_planner import LOG_NAMES as SUPPORT_PHASE_NAMES
+from ..balance.support_planner import LOG_UNITS as SUPPORT_PHASE_UNITS
 from ..robot.icub import JOINT_NAMES
 from .human_segments import segment_fields
 from .run_log import SignalFields
@@ -44,20 +45,6 @@ def _pairs(rows, prefix="") -> SignalFields:
 
 def _xy(unit: str, name: str) -> SignalFields:
     return SignalFields([f"{name}_x", f"{name}_y"], [unit, unit])
-
-
-def _support_phase() -> SignalFields:
-    """The support phases' log rows, units by their names' suffixes (the
-    swing sole's height offsets and the operator's leg lift in m)."""
-    units = {"_m": "m", "_s": "s", "_deg": "deg", "_n": "N"}
-    metres = {"swing_dz", "swing_dz_target", "leg_lift"}
-
-    def unit(name: str) -> str:
-        if name in metres:
-            return "m"
-        return next((u for suffix, u in units.items() if name.endswith(suffix)), "")
-
-    return SignalFields(list(SUPPORT_PHASE_NAMES), [unit(n) for n in SUPPORT_PHASE_NAMES])
 
 
 def _polygon(n: int) -> SignalFields:
@@ -111,7 +98,7 @@ def signal_fields(plant=None, controller=None) -> dict[str, SignalFields]:
         "contact_mode": SignalFields(["contact_mode"], [""]),
         "contact_mask": SignalFields([f"{foot}_corner_{k}" for foot in ("l_sole", "r_sole")
                                       for k in range(4)], [""] * 8),
-        "support_phase": _support_phase(),
+        "support_phase": SignalFields(list(SUPPORT_PHASE_NAMES), list(SUPPORT_PHASE_UNITS)),
         "stage_stamps": SignalFields(list(STAMP_NAMES), list(STAMP_UNITS)),
         "human_segments": segment_fields(),
     }

@@ -114,7 +114,8 @@ from ..records import fast_replace
 _log = logging.getLogger(__name__)
 
 __all__ = [
-    "DOUBLE_SUPPORT", "LEFT_SUPPORT", "LOG", "LOG_NAMES", "MAX_LOG_VERTICES", "NUM_OFFSETS",
+    "DOUBLE_SUPPORT", "LEFT_SUPPORT", "LOG", "LOG_NAMES", "LOG_UNITS", "MAX_LOG_VERTICES",
+    "NUM_OFFSETS",
     "PHASE_NAMES", "RIGHT_SUPPORT", "Phase", "PlannerInputs", "PlannerState",
     "SupportPhasePlanner", "clamp_swing_offset", "double_support_com", "minimum_jerk",
     "moderate_step", "rotation_exp", "sole_centre", "stance_com_target", "third_order_step",
@@ -147,6 +148,14 @@ LOG_NAMES = (
     "single_support_s", "com_margin_m", "swing_tilt_deg", "tilt_offset_deg",
     "swing_force_target_n", "swing_force_n", "swing_height_m", "sag_m",
 )
+LOG_UNITS = (  # of LOG_NAMES' rows; "" for flags, counters and enums
+    "", "", "", "", "", "",
+    "", "m", "m", "m", "s",
+    "s", "s", "", "", "", "",
+    "s", "m", "deg", "deg",
+    "N", "N", "m", "m",
+)
+assert len(LOG_UNITS) == len(LOG_NAMES)
 LOG = {n: i for i, n in enumerate(LOG_NAMES)}
 
 
