@@ -80,8 +80,11 @@ def test_a_whole_recording_runs_on_until_the_robot_lands(shared_data, tmp_path, 
     phase = np.load(tmp_path / "signals.npz")["support_phase"][LOG["phase"]]
     landed = summary["single_support"]["landed"]
     if wait_s:
-        assert 0.0 < summary["landing_wait_s"] <= wait_s
-        assert landed and int(round(phase[-1])) == Phase.DOUBLE
+        # the run stops at the first log chunk's end that finds the support
+        # phases in DOUBLE, before the wait runs out; the last logged sample
+        # can still be RETURN's when DOUBLE came on the chunk's last tick
+        assert 0.0 < summary["landing_wait_s"] < wait_s
+        assert landed and int(round(phase[-1])) in (Phase.RETURN, Phase.DOUBLE)
     else:
         assert "landing_wait_s" not in summary
         assert not landed and int(round(phase[-1])) != Phase.DOUBLE
@@ -93,7 +96,11 @@ def test_a_lift_that_never_left_the_ground_lands_at_once(shared_data, tmp_path):
     clearance_m off the ground is down on its first loaded corner (no
     pressing on until two corners carry load, which tipped the robot over
     its stance sole's edge): it lands within a second of the operator's
-    foot, and the robot does not fall."""
+    foot, and the robot does not fall. Nor does it roll about the stance
+    sole's outer edge once the foot is down (the landing sole's force kept
+    below the tipping force): the stance sole tilts less than 1.5 deg and
+    the ZMP stays inside the polygon for 97 % of the run (5.4 deg and 85 %
+    with support_phase.tipping_bound off)."""
     sc = load_scenario("replay")
     sc.motion.source = str(shared_data / "mvnx" / "inria_7x10_kicking-003.mvnx")
     sc.requires_input = False
@@ -105,3 +112,5 @@ def test_a_lift_that_never_left_the_ground_lands_at_once(shared_data, tmp_path):
     assert lift["max_height_m"] < sc.support_phase.clearance_m
     f = summary["single_support"]
     assert f["landed"] and all(0.0 < x["landing_delay_s"] < 1.0 for x in f["landings"]), f
+    assert summary["max_stance_foot_tilt_deg"] < 1.5
+    assert summary["zmp_inside_fraction"] >= 0.97

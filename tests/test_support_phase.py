@@ -262,3 +262,52 @@ def test_a_long_transfer_is_slowed_to_the_shift_speed_limit():
         assert np.max(np.abs(v)) <= v_max * (1 + 1e-3)
     assert transfer_duration(0.033, H, e, 0.5, v_max) == transfer_duration(0.033, H, e, 0.5)
     assert transfer_duration(0.068, H, e, 0.5, v_max) > transfer_duration(0.068, H, e, 0.5)
+
+
+def _inputs(com_xy, v_xy=(0.0, 0.0), forces=(300.0, 20.0)) -> PlannerInputs:
+    return PlannerInputs(
+        t=0.0, mode=1, p_WCoM_desired=np.zeros(2),
+        com_measured=np.array([*com_xy, H, *v_xy, 0.0]), p_ref=np.zeros(2),
+        v_ref=np.zeros(2), X_soles=SOLES, contact_mask=np.ones(8),
+        foot_force=np.array(forces, float))
+
+
+def test_tipping_force_is_the_lever_rule_about_the_stance_soles_outer_edge():
+    """On the left sole (y = 0.068) with the right one 0.136 m away: the
+    right sole may carry W (s - e) / (D - e), s the capture point and e the
+    left sole's outer edge (moved tipping_margin_m in) along the line between
+    them: about 40 N of 320 with the CoM over the left sole's centre, less
+    for a CoM further out or moving outwards, none past the edge."""
+    cfg = SupportPhaseConfig()
+    planner = SupportPhasePlanner(cfg, ZmpCorrectorConfig(), P_SC)
+    y_out = P_SC[:, 1].max() + 0.068  # the left sole's outer edge
+    e = -(y_out - 0.068 - cfg.tipping_margin_m)  # along the line towards the right sole
+    D, W = 0.136, 320.0
+    f_centre = planner.tipping_force(_inputs((0.0, 0.068)), 1, cfg.tipping_margin_m)
+    assert f_centre == pytest.approx(W * (0.0 - e) / (D - e))
+    assert 20.0 < f_centre < 60.0
+    f_out = planner.tipping_force(_inputs((0.0, 0.072)), 1, cfg.tipping_margin_m)
+    v_out = 0.02  # [m/s] outwards: its capture point 4.4 mm further out
+    f_moving = planner.tipping_force(_inputs((0.0, 0.068), (0.0, v_out)), 1, cfg.tipping_margin_m)
+    assert f_moving == pytest.approx(W * (-v_out * math.sqrt(H / 9.81) - e) / (D - e))
+    assert f_out < f_centre and f_moving < f_centre
+    assert planner.tipping_force(_inputs((0.0, y_out)), 1, cfg.tipping_margin_m) == 0.0
+    # the right sole's stance mirrors it
+    assert planner.tipping_force(_inputs((0.0, -0.068)), 0, cfg.tipping_margin_m) == pytest.approx(f_centre)
+
+
+def test_the_soles_forces_filter_is_a_first_order_low_pass():
+    """force_filter_s (what the planner reads from the touch on): a
+    first-order low-pass, starting from the raw value where it was unknown
+    (NaN); 0 passes the raw forces."""
+    cfg = SupportPhaseConfig()
+    planner = SupportPhasePlanner(cfg, ZmpCorrectorConfig(), P_SC)
+    f = np.full(2, np.nan)
+    f = planner.filter_forces(f, np.array([100.0, np.nan]))
+    assert f[0] == 100.0 and np.isnan(f[1])
+    for _ in range(int(round(cfg.force_filter_s / DT))):  # one time constant of 0 N
+        f = planner.filter_forces(f, np.array([0.0, 50.0]))
+    assert f[0] == pytest.approx(100.0 * (1 - DT / cfg.force_filter_s) ** 5)
+    assert 30.0 < f[0] < 40.0 and f[1] == 50.0
+    raw = SupportPhasePlanner(SupportPhaseConfig(force_filter_s=0.0), ZmpCorrectorConfig(), P_SC)
+    assert (raw.filter_forces(f, np.array([1.0, 2.0])) == [1.0, 2.0]).all()

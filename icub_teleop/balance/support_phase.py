@@ -114,6 +114,21 @@ class SupportPhaseConfig:
       force_speed_mps, within [-force_range_m, max_lift_m]; the target is
       the share of the weight the CoM reference puts on it (lever rule
       between the sole centres), at least touch_force_n once it touched.
+    touch_press_speed_mps: a sole that touched but is not down yet (fewer
+      than touchdown_corners loaded) goes on down at this speed [m/s] while
+      its force is below the force control's target (the force control
+      alone would take it on at its gain).
+    force_filter_s: from the touch on (LAND, RETURN) the touchdown test and
+      the force control use the soles' normal forces low-passed with this
+      time constant [s] (a stiff sole touching on a corner bounces: its
+      instantaneous force flickers between 0 and several times its mean);
+      0 uses them raw.
+    tipping_bound, tipping_margin_m: from the touch on (with
+      tipping_bound), the swing-side sole's force target is at most the
+      tipping force (the force on it that puts the stance sole's CoP
+      tipping_margin_m [m] inside its outer edge, for the robot's measured
+      capture point: SupportPhasePlanner.tipping_force), and above it the
+      sole rises at force_speed_mps.
     release_s: in DOUBLE every offset is released with this time constant.
     warn_delay_s: a lift waiting longer than this is logged as a warning.
     moderate: outside DOUBLE (and until they are met again) the references
@@ -170,6 +185,10 @@ class SupportPhaseConfig:
     force_speed_mps: float = 0.02
     force_range_m: float = 0.01
     touch_force_n: float = 20.0
+    touch_press_speed_mps: float = 0.01
+    force_filter_s: float = 0.02
+    tipping_bound: bool = True
+    tipping_margin_m: float = 0.01
     release_s: float = 1.0
     warn_delay_s: float = 1.0
     moderate: bool = True

@@ -71,7 +71,15 @@ orientation; the landing hover height adds the sag estimated in the air;
 and whenever the swing-side sole is on the ground outside DOUBLE its
 height offset is force-controlled (the plant's contact results) to the share
 of the weight the CoM reference puts on it, so it unloads before the lift
-and takes the weight back gently after the touchdown. In DOUBLE every
+and takes the weight back gently after the touchdown. From the touch on
+(LAND, RETURN) that control reads the soles' forces low-passed
+(`force_filter_s`: a sole landing on a corner bounces), and the force the
+sole may take is bounded by the tipping force: with the robot's CoM over
+the stance sole, a few tens of newtons on the other sole put the stance
+sole's CoP on its outer edge, and the robot rolls about it as one body (the
+lever rule about that edge, `tipping_force`, for the measured capture point
+rather than the CoM: a CoM moving outwards tips sooner). The target stays
+below it, and the sole rises at once past it. In DOUBLE every
 offset is released with `release_s`.
 
 Reference moderation: on one foot the robot cannot follow the operator's
@@ -304,6 +312,8 @@ class PlannerState:
     shift: np.ndarray = _zeros(2, 2)  # horizontal position feedback x, y [m]
     shift_rate: np.ndarray = _zeros(2, 2)
     sag: float = 0.0  # commanded minus measured swing-sole height, low-passed
+    # (2,) the soles' normal forces low-passed with force_filter_s [N]; NaN unknown
+    foot_force: np.ndarray = dataclasses.field(default_factory=lambda: np.full(2, np.nan))
     # diagnostics
     dz_target: float = 0.0
     leg_lift: float = 0.0
@@ -447,12 +457,44 @@ class SupportPhasePlanner:
         d = c[swing] - c[1 - swing]
         return float(np.clip((np.asarray(u.p_ref) - c[1 - swing]) @ d / (d @ d), 0.0, 1.0))
 
+    def tipping_force(self, u: PlannerInputs, swing: int, margin_m: float) -> float:
+        """The largest normal force [N] the `swing` sole can take before the
+        robot tips about its stance sole's outer edge (module docstring): with
+        every coordinate along the line from the stance sole's centre to the
+        swing sole's, W (s_xi - e) / (D - e) clipped at 0, W the soles' total
+        normal force, s_xi the measured capture point c + v sqrt(h / g), e the
+        stance sole's outer edge moved margin_m inwards, D the swing
+        sole's centre. (The static balance of the two normal forces about the
+        stance CoP at e, for a CoM at the capture point.)"""
+        c = [sole_centre(X, self.p_SC) for X in u.X_soles]
+        d = c[swing] - c[1 - swing]
+        D = float(np.linalg.norm(d))
+        n = d / max(D, 1e-9)
+        R, p = u.X_soles[1 - swing]
+        corners = (self.p_SC @ R.T + p)[:, :2]
+        e = float(((corners - c[1 - swing]) @ n).min()) + margin_m
+        com = np.asarray(u.com_measured, float)
+        xi = com[:2] + com[3:5] * math.sqrt(max(com[2], 0.1) / GRAVITY)
+        s_xi = float((xi - c[1 - swing]) @ n)
+        W = float(np.nansum(u.foot_force))
+        return W * max(s_xi - e, 0.0) / max(D - e, 1e-9)
+
     def blend(self, s: PlannerState, t: float) -> float:
         """The current CoM blend's s in [0, 1] (1: done)."""
         if not math.isfinite(s.t_from):
             return 1.0
         tau = (t - s.t_from) / s.T_blend
         return 1.0 if tau >= 1.0 else minimum_jerk(tau)
+
+    def filter_forces(self, f_prev: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """The soles' normal forces (2,) [N] low-passed (first order,
+        force_filter_s); NaN where unknown, restarting from the raw value."""
+        f = np.asarray(f, float)
+        T = self.config.force_filter_s
+        if T <= 0.0:
+            return f.copy()
+        a = min(self.config.period_s / T, 1.0)
+        return np.where(np.isfinite(f_prev), f_prev + a * (f - f_prev), f)
 
     # -- the step
     def step(self, s: PlannerState, u: PlannerInputs) -> PlannerState:
@@ -467,6 +509,9 @@ class SupportPhasePlanner:
                 z_anchor=np.array([X[1][2] for X in u.X_soles]),
                 base_start=(np.array(u.references[32:], float) if u.references is not None
                             else np.full(4, np.nan)))
+        s = fast_replace(s, foot_force=self.filter_forces(s.foot_force, u.foot_force))
+        if s.phase in (Phase.LAND, Phase.RETURN):  # from the touch on: the filtered forces
+            u = fast_replace(u, foot_force=s.foot_force)
         s = self._filter_request(s, u)
         soles = _SolePolygons(self, u.X_soles)
         s = self._transitions(s, u, soles)
@@ -692,16 +737,24 @@ class SupportPhasePlanner:
                 if s.phase in (Phase.LAND, Phase.RETURN):  # keep it down once it touched
                     f_target = max(f_target, cfg.touch_force_n)
                 f = float(u.foot_force[k])
-                vz = 0.0
+                vz, f_tip = 0.0, math.inf
                 if math.isfinite(f):
+                    # from the touch on, never more than the robot can take
+                    # without tipping over its stance sole (module docstring)
+                    if cfg.tipping_bound and s.phase in (Phase.LAND, Phase.RETURN):
+                        f_tip = self.tipping_force(u, k, cfg.tipping_margin_m)
+                        f_target = min(f_target, f_tip)
                     vz = float(np.clip(cfg.force_gain_mps_per_n * (f - f_target),
                                        -cfg.force_speed_mps, cfg.force_speed_mps))
+                    if f > f_tip:  # tipping: off it at once
+                        vz = cfg.force_speed_mps
                 if s.phase == Phase.LAND and int(np.sum(
                         np.asarray(u.contact_mask)[4 * k:4 * k + 4] > 0.5)) < cfg.touchdown_corners:
-                    # a corner touched, the sole is not down yet: on at the landing
-                    # speed while light, and the tilt feedback turns it flat
-                    if not f >= cfg.touch_force_n:
-                        vz = min(vz, -cfg.landing_speed_mps)
+                    # a corner touched, the sole is not down yet: on at
+                    # touch_press_speed_mps while below its target, and the
+                    # tilt feedback turns it flat
+                    if not f >= f_target:
+                        vz = min(vz, -cfg.touch_press_speed_mps)
                     R_int = rotation_exp(s.off[k, 3:]) @ s.R_anchor[k]
                     e = rotation_log(R_int @ u.X_soles[k][0].T)[:2]
                     lim = math.radians(cfg.max_tilt_offset_deg)
