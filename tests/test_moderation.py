@@ -89,6 +89,15 @@ def test_in_double_support_the_references_pass_through():
     assert not any(m for m, *_ in r.out)
 
 
+def test_with_moderate_double_they_are_moderated_in_double_support_too():
+    r = ModRobot(cfg=SupportPhaseConfig(moderate_double=True))
+    r.run(0, 1.5)
+    assert all(m for m, *_ in r.out) and all(o[3] == Phase.DOUBLE for o in r.out)
+    yds = np.array([o[2] for o in r.out])[1:]  # from the live references at the start
+    # the torso's 2 rad/s swing followed at the limb speed limit
+    assert np.abs(yds[:, 0]).max() == pytest.approx(r.planner.ref_v_max[0])
+
+
 def test_on_one_foot_the_references_are_bounded_and_handed_back_continuously():
     cfg = SupportPhaseConfig()
     r = ModRobot(cfg=cfg)

@@ -134,6 +134,8 @@ class SupportPhaseConfig:
     moderate: outside DOUBLE (and until they are met again) the references
       of the controller's posture and base tasks are moderated (the
       planner's module docstring); false passes them through.
+    moderate_double: the moderation runs in DOUBLE too, all the time (with
+      moderate; off as shipped: docs/results.md, "Faster operators").
     moderation_bandwidth_hz: the moderation's tracking bandwidth [Hz].
     base_height_max_m, base_tilt_max_deg: outside DOUBLE the base height at
       most this above the robot's start [m], its roll and pitch within this
@@ -192,6 +194,7 @@ class SupportPhaseConfig:
     release_s: float = 1.0
     warn_delay_s: float = 1.0
     moderate: bool = True
+    moderate_double: bool = False
     moderation_bandwidth_hz: float = 1.5
     base_height_max_m: float = 0.0
     base_tilt_max_deg: float = 5.0

@@ -78,8 +78,8 @@ sole may take is bounded by the tipping force: with the robot's CoM over
 the stance sole, a few tens of newtons on the other sole put the stance
 sole's CoP on its outer edge, and the robot rolls about it as one body (the
 lever rule about that edge, `tipping_force`, for the measured capture point
-rather than the CoM: a CoM moving outwards tips sooner). The target stays
-below it, and the sole rises at once past it. In DOUBLE every
+rather than the CoM: a CoM moving outwards tips sooner). The target is at
+most it, and the sole rises at once past it. In DOUBLE every
 offset is released with `release_s`.
 
 Reference moderation: on one foot the robot cannot follow the operator's
@@ -517,7 +517,8 @@ class SupportPhasePlanner:
         s = self._transitions(s, u, soles)
         p_out = self._com_reference(s, u, soles)
         s = self._feet(s, u)
-        if u.references is not None and (s.moderating or s.phase != Phase.DOUBLE):
+        if u.references is not None and (s.moderating or s.phase != Phase.DOUBLE
+                                         or cfg.moderate_double):
             s = self._moderate(s, u)
         plan = self.zmp_polygon(s, u, soles)
         margin = (float(polygon.signed_distance(plan, np.asarray(u.com_measured[:2])))
@@ -821,7 +822,7 @@ class SupportPhasePlanner:
             y0, yd0 = s.ref, s.ref_rate  # off again while blending back: from what is sent
         y, yd = moderate_step(y0, yd0, self.moderated_target(s, r), rd,
                               self._ref_omega, self.ref_v_max, self.ref_a_max, dt)
-        if s.phase != Phase.DOUBLE:
+        if s.phase != Phase.DOUBLE or cfg.moderate_double:
             return fast_replace(s, ref=y, ref_rate=yd, ref_filter=y, ref_filter_rate=yd,
                                 ref_release_from=math.inf)
         t0 = s.ref_release_from if math.isfinite(s.ref_release_from) else t
