@@ -276,24 +276,27 @@ def test_tipping_force_is_the_lever_rule_about_the_stance_soles_outer_edge():
     """On the left sole (y = 0.068) with the right one 0.136 m away: the
     right sole may carry W (s - e) / (D - e), s the capture point and e the
     left sole's outer edge (moved tipping_margin_m in) along the line between
-    them: about 40 N of 320 with the CoM over the left sole's centre, less
+    them: about 35 N of 320 with the CoM over the left sole's centre, less
     for a CoM further out or moving outwards, none past the edge."""
     cfg = SupportPhaseConfig()
     planner = SupportPhasePlanner(cfg, ZmpCorrectorConfig(), P_SC)
     y_out = P_SC[:, 1].max() + 0.068  # the left sole's outer edge
     e = -(y_out - 0.068 - cfg.tipping_margin_m)  # along the line towards the right sole
     D, W = 0.136, 320.0
-    f_centre = planner.tipping_force(_inputs((0.0, 0.068)), 1, cfg.tipping_margin_m)
+    def tip(com_xy, v_xy=(0.0, 0.0), swing=1):
+        return planner.tipping_force(_inputs(com_xy, v_xy), swing, cfg.tipping_margin_m)
+
+    f_centre = tip((0.0, 0.068))
     assert f_centre == pytest.approx(W * (0.0 - e) / (D - e))
     assert 20.0 < f_centre < 60.0
-    f_out = planner.tipping_force(_inputs((0.0, 0.072)), 1, cfg.tipping_margin_m)
+    f_out = tip((0.0, 0.072))
     v_out = 0.02  # [m/s] outwards: its capture point 4.4 mm further out
-    f_moving = planner.tipping_force(_inputs((0.0, 0.068), (0.0, v_out)), 1, cfg.tipping_margin_m)
+    f_moving = tip((0.0, 0.068), (0.0, v_out))
     assert f_moving == pytest.approx(W * (-v_out * math.sqrt(H / 9.81) - e) / (D - e))
     assert f_out < f_centre and f_moving < f_centre
-    assert planner.tipping_force(_inputs((0.0, y_out)), 1, cfg.tipping_margin_m) == 0.0
+    assert tip((0.0, y_out)) == 0.0
     # the right sole's stance mirrors it
-    assert planner.tipping_force(_inputs((0.0, -0.068)), 0, cfg.tipping_margin_m) == pytest.approx(f_centre)
+    assert tip((0.0, -0.068), swing=0) == pytest.approx(f_centre)
 
 
 def test_the_soles_forces_filter_is_a_first_order_low_pass():
