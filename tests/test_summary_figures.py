@@ -12,6 +12,7 @@ from icub_teleop.app.run import run_scenario
 from icub_teleop.app.scenario import load_scenario
 from icub_teleop.app.summary import (
     LEG_JOINTS,
+    cop_model_gap,
     corrector_zmp_jumps,
     foot_role_summary,
     foot_roles,
@@ -41,6 +42,29 @@ def _phases(sig, spans, stance=1):
         sp[LOG["stance"], i0:i1] = stance
     sig["support_phase"], sig["support_phase.t"] = sp, sig["balance.t"].copy()
     return sig
+
+
+def test_cop_model_gap_against_the_lipm_and_the_angular_shift():
+    sig = _signals()
+    b = sig["balance"]
+    rng = np.random.default_rng(0)
+    lipm = rng.uniform(-0.05, 0.05, (2, 100))
+    shift = np.array([[0.003], [-0.004]])  # 5 mm
+    b[SLICES["p_WZmp_lipm"]] = lipm
+    b[SLICES["zmp_angular_offset"]] = shift
+    b[SLICES["p_WCoP"]] = lipm + shift
+    b[SLICES["num_contacts"]] = 4
+    b[SLICES["p_WCoP"].start, 10] += 1.0  # a sample on fewer corners: not counted
+    b[SLICES["num_contacts"], 10] = 2
+    active = np.ones(100, bool)
+    active[:5] = False  # the lead-in: not counted
+    b[SLICES["p_WCoP"].start, 2] += 1.0
+    gap = cop_model_gap(sig, active)["cop_model_gap"]
+    assert gap["lipm_rms_m"] == pytest.approx(0.005) and gap["lipm_p99_m"] == pytest.approx(0.005)
+    assert gap["lipm_angular_rms_m"] == pytest.approx(0.0, abs=1e-12)
+    # a log without the shift (an older monitor) has no figure
+    old = {"balance": b[:SLICES["zmp_angular_offset"].start], "balance.t": sig["balance.t"]}
+    assert cop_model_gap(old, active) == {}
 
 
 def test_feet_by_role_stance_and_swing_apart():

@@ -59,6 +59,11 @@ def test_with_the_correction_the_robot_stays_balanced(name, tmp_path_factory):
         assert np.ptp(b[:, BAL["p_WCoM"]][:, 1]) > 0.06
     else:
         assert b[0, BAL["base_height"]][0] - b[:, BAL["base_height"]].min() > 0.08
+    # the CoP is the LIPM ZMP of the measured CoM plus the angular momentum's
+    # shift more nearly than the LIPM ZMP alone
+    gap = s["cop_model_gap"]
+    assert gap["lipm_angular_rms_m"] < gap["lipm_rms_m"]
+    assert gap["lipm_angular_p99_m"] < gap["lipm_p99_m"]
 
 
 @pytest.mark.slow

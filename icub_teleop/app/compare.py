@@ -285,6 +285,8 @@ ROW_KEYS = (
     "com_rmse_m", "com_correction_max_m", "com_drift_m", "base_height_drop_m",
     "corrector_zmp_max_jump_m", "corrector_zmp_p99_jump_m", "com_desired_max_step_m",
     "com_desired_held_fraction", "zmp_constraint_active_fraction",
+    "cop_model_gap.lipm_rms_m", "cop_model_gap.lipm_p99_m",
+    "cop_model_gap.lipm_angular_rms_m", "cop_model_gap.lipm_angular_p99_m",
     "reference_speed_fraction_of_limit.p95", "reference_speed_fraction_of_limit.max",
     "command.max_speed_fraction_of_limit", "single_support", "leg_joint_rmse_deg_per_joint",
     "leg_joint_correlation_per_joint", "simulated_s", "realtime_factor", "reason",
@@ -545,6 +547,21 @@ def results_markdown(rows: list[dict], command: str = "", wall_s: Optional[float
             f"{_mm(r['corrector_zmp_p99_jump_m'])} | {_mm(r['com_desired_max_step_m'])} | "
             f"{_num(100 * r['com_desired_held_fraction'], '{:.0f}')} | "
             f"{_num(100 * (r['zmp_constraint_active_fraction'] or 0), '{:.0f}')} |")
+    gap = [r for r in rows if r.get("cop_model_gap.lipm_rms_m") is not None]
+    if gap:
+        lines += ["", ("The CoP of the contact forces against the LIPM ZMP of the measured "
+                       "CoM motion, and against it plus the angular momentum's ZMP shift "
+                       "(−L̇_y, L̇_x)/(m g) (three sole corners or more in contact):"), "",
+                  ("| take | mode | CoP − LIPM ZMP rms [mm] | p99 [mm] | CoP − (LIPM + "
+                   "angular) rms [mm] | p99 [mm] | CoM tracking rms [mm] |"),
+                  "|---|---|---|---|---|---|---|"]
+        for r in gap:
+            take = r["take"] + ("" if r.get("speed", 1.0) == 1.0 else f" ×{r['speed']:g}")
+            lines.append(
+                f"| {take} | {r['mode']} | {_mm(r['cop_model_gap.lipm_rms_m'])} | "
+                f"{_mm(r['cop_model_gap.lipm_p99_m'])} | "
+                f"{_mm(r['cop_model_gap.lipm_angular_rms_m'])} | "
+                f"{_mm(r['cop_model_gap.lipm_angular_p99_m'])} | {_mm(r.get('com_rmse_m'))} |")
     return "\n".join(lines) + "\n"
 
 

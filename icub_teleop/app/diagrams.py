@@ -246,6 +246,12 @@ def MakeTeleopDiagram(scenario: Scenario, meshcat: Optional[Meshcat] = None, *,
         builder.Connect(controller.GetOutputPort("desired_state"),
                         plant.get_desired_state_input_port(icub.model_instance))
         monitor = add_balance_monitor(builder, station, scenario)
+        # the angular momentum's ZMP shift: of the robot's dynamics (the
+        # kinematic robot has none; its corrector goes without)
+        builder.Connect(monitor.GetOutputPort("zmp_angular_offset"),
+                        zmp.GetInputPort("zmp_offset"))
+        builder.Connect(controller.GetOutputPort("configuration"),
+                        monitor.GetInputPort("reference_configuration"))
         add_pushes(builder, station, scenario)
         builder.Connect(plant.get_contact_results_output_port(),
                         phases.GetInputPort("contact_results"))

@@ -234,6 +234,7 @@ class Scenario:
             self.retargeting.validate()
             self.zmp.validate()
             self.safety.validate()
+            self.balance.validate()
             self.support_phase.validate()
             validate_config(self.controller, f"scenario {self.name}: controller")
         except ValueError as e:

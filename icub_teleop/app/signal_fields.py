@@ -18,7 +18,8 @@ _XYZ = "xyz"
 _BALANCE_UNITS = {"p_WCoP": "m", "p_WCoM": "m", "v_WCoM": "m/s", "p_WZmp_lipm": "m",
                   "a_WCoM_filtered": "m/s^2", "foot_tilt": "rad", "foot_slip": "m",
                   "base_height": "m", "fell": "", "num_contacts": "", "normal_force": "N",
-                  "polygon_margin_cop": "m", "polygon_margin_zmp": "m"}
+                  "polygon_margin_cop": "m", "polygon_margin_zmp": "m",
+                  "L_WCoM": "kg m^2/s", "zmp_angular_offset": "m"}
 _SOURCE = (("sample_age", "s"), ("fresh", ""), ("sample_index", ""))
 _MAPPER = (("frames_mapped", ""), ("frames_rejected", ""), ("human_start_set", ""))
 _ZMP = (("constraint_active", ""), ("solve_ok", ""), ("fallback_count", ""),

@@ -30,8 +30,8 @@ from .diagrams import BuiltDiagram
 from .robustness import command_summary, input_summary
 from .scenario import Scenario
 
-__all__ = ["LEG_JOINTS", "balance_summary", "corrector_zmp_jumps", "foot_role_summary",
-           "foot_roles", "leg_joint_summary", "margins_in_logged_polygons", "progress_text",
+__all__ = ["LEG_JOINTS", "balance_summary", "cop_model_gap", "corrector_zmp_jumps",
+           "foot_role_summary", "foot_roles", "leg_joint_summary", "margins_in_logged_polygons", "progress_text",
            "rebuilt_summary",
            "single_support_figures", "teleop_run_summary", "teleop_summary", "tracking_lag_s"]
 
@@ -176,6 +176,31 @@ def corrector_zmp_jumps(signals: dict, active: np.ndarray) -> dict:
             "com_desired_held_fraction": float(np.mean(dc == 0.0))}
 
 
+def cop_model_gap(signals: dict, active: np.ndarray) -> dict:
+    """How far the CoP of the contact forces lies from the LIPM ZMP of the
+    measured CoM motion, and from it plus the angular momentum's ZMP shift
+    (BalanceMonitor: p_CoP = c − h ẍ/(g + z̈) ∓ L̇/(m (g + z̈)) on flat
+    ground): rms and p99 of the distance [m] over the samples after the
+    lead-in with at least three sole corners in contact. Empty for a log
+    without the shift, or without such samples."""
+    b = signals["balance"]
+    if b.shape[0] < BAL["zmp_angular_offset"].stop:
+        return {}
+    n = min(b.shape[1], active.size)
+    sel = active[:n] & (b[BAL["num_contacts"]][0, :n] >= 3)
+    if not sel.any():
+        return {}
+    cop = b[BAL["p_WCoP"]][:, :n][:, sel]
+    lipm = b[BAL["p_WZmp_lipm"]][:, :n][:, sel]
+    full = lipm + b[BAL["zmp_angular_offset"]][:, :n][:, sel]
+    out = {}
+    for name, z in (("lipm", lipm), ("lipm_angular", full)):
+        d = np.linalg.norm(cop - z, axis=0)
+        out[f"{name}_rms_m"] = float(np.sqrt(np.mean(d ** 2)))
+        out[f"{name}_p99_m"] = float(np.percentile(d, 99))
+    return {"cop_model_gap": out}
+
+
 def margins_in_logged_polygons(V: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Signed distances [m] of points p (N, 2) to the logged NaN-padded
     polygons V (N, 16) (-inf where a polygon has fewer than three vertices);
@@ -309,6 +334,8 @@ def teleop_summary(signals: dict, scenario: Scenario, icub: IcubModel) -> dict:
     out["controller_fallbacks"] = int(st[2 * L + 1, -1])
     out["controller_levels"] = L
     out.update(corrector_zmp_jumps(signals, act))
+    if not scenario.kinematic:
+        out.update(cop_model_gap(signals, active))
     zs = signals["zmp_status"]
     out["zmp_constraint_active_fraction"] = float(np.mean(zs[0] > 0.5))
     out["zmp_fallbacks"] = int(zs[2, -1])

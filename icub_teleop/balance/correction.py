@@ -82,6 +82,15 @@ Formulation choices (the config's switches):
   command is the reference, and the error integrated is the measured CoM's
   against the reference without the offset (c_measured − (c_reference − δ)).
 
+* Angular momentum (``angular_momentum_offset``). The LIPM leaves out the
+  ZMP shift of the centroidal angular momentum's rate, δ = (−L̇_y, L̇_x)/(m g)
+  (:mod:`.monitor`): on flat ground the CoP is the multibody ZMP, the
+  reference's LIPM ZMP p plus δ when the robot tracks it. With the
+  measured δ (the `zmp_offset` argument, low-passed by the monitor) the
+  tick constrains p + δ: the ZMP polygon and the capture polygon are
+  moved by −δ. δ comes mostly from the operator's own rotation of trunk
+  and legs (a fast squat), which the CoM reference does not change.
+
 The tick holds the last safe reference (never outputs garbage) on
 non-finite input, a degenerate polygon or a failed solve, and counts it in
 ``fallback_count``.
@@ -102,6 +111,7 @@ from ..geometry.polygon import (
     project,
     shrink,
     signed_distance,
+    translate,
 )
 from .lipm import dcm_coefficients, lipm_gain, lipm_step, lipm_zmp
 from .zmp_qp import ZmpQp
@@ -290,11 +300,14 @@ class ZmpCorrection:
     # -- the tick ---------------------------------------------------------
     def tick(self, state: CorrectorState, p_WCoM_desired: np.ndarray,
              com_state_measured: np.ndarray, polygon: SupportPolygon | None,
-             single_support: bool = False) -> CorrectorState:
+             single_support: bool = False,
+             zmp_offset: np.ndarray | None = None) -> CorrectorState:
         """One controller period (module docstring): p_WCoM_desired (2) [m];
         com_state_measured (6): p_WCoM [m], v_WCoM [m/s], its z the LIPM
         height h; polygon: the support polygon, unshrunk (None: hold);
-        single_support: shrink it by the single-support margins."""
+        single_support: shrink it by the single-support margins;
+        zmp_offset (2) [m]: the measured angular momentum's ZMP shift δ,
+        used with config.angular_momentum_offset (None or non-finite: 0)."""
         cfg = self.config
         T, g = cfg.period_s, cfg.gravity_mps2
         d = np.asarray(p_WCoM_desired, dtype=float).reshape(-1)[:2]
@@ -346,8 +359,18 @@ class ZmpCorrection:
         t0 = time.perf_counter()
         k = lipm_gain(T, g, h)
         resets = s.capture_reset_count
+        delta = None
+        if cfg.angular_momentum_offset and zmp_offset is not None:
+            delta = np.asarray(zmp_offset, dtype=float).reshape(-1)[:2]
+            delta = (np.clip(delta, -cfg.angular_offset_max_m, cfg.angular_offset_max_m)
+                     if np.isfinite(delta).all() else None)
         if cfg.capture_constraint:
             Pc = self.capture_polygon(P)
+            if delta is not None:
+                Pc = translate(Pc, -delta)
+        if delta is not None:
+            P = translate(P, -delta)
+        if cfg.capture_constraint:
             beta, lam = dcm_coefficients(T, k)
             xi = c + beta * v
             if signed_distance(Pc, xi) < -cfg.capture_reset_m:

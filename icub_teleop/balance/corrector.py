@@ -126,6 +126,11 @@ class ZmpCorrectorConfig:
       of 0 turns it off. com_feedback_planned: the offset goes into the
       QP's desired CoM (the reference carries it, its ZMP inside the
       polygon) instead of onto the command after the QP.
+    angular_momentum_offset: constrain the LIPM ZMP plus the measured
+      angular momentum's ZMP shift δ = (−L̇_y, L̇_x)/(m g) (the monitor's
+      `zmp_angular_offset`, the `zmp_offset` input) to the polygon, i.e.
+      the ZMP polygon and the capture polygon moved by −δ (:mod:`.correction`);
+      |δ| is clipped to angular_offset_max_m [m] per axis.
     """
 
     enabled: bool = True
@@ -151,6 +156,8 @@ class ZmpCorrectorConfig:
     com_feedback_max_m: float = 0.01
     com_feedback_release_s: float = 1.0
     com_feedback_planned: bool = False
+    angular_momentum_offset: bool = False
+    angular_offset_max_m: float = 0.03
 
     def validate(self) -> None:
         """Raises BalanceConfigError naming the first bad field."""
@@ -189,7 +196,7 @@ class ZmpCorrectorConfig:
             raise bad("position_gain_per_s", f"must be finite and >= 0, got {self.position_gain_per_s}")
         if self.solver not in SOLVERS:
             raise bad("solver", f"{self.solver!r} not in {list(SOLVERS)}")
-        for name in ("com_feedback_gain_per_s", "com_feedback_max_m"):
+        for name in ("com_feedback_gain_per_s", "com_feedback_max_m", "angular_offset_max_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise bad(name, f"must be finite and >= 0, got {v}")
@@ -219,6 +226,9 @@ class ZmpCorrector(LeafSystem):
         when unconnected, default_polygon is used.
       margin_mode (1, optional): 0 (or unconnected) shrinks the polygon by the
         double-support margins, 1 by the single-support ones (config).
+      zmp_offset (2, optional) [m]: the measured angular momentum's ZMP
+        shift (BalanceMonitor's `zmp_angular_offset`), used with
+        config.angular_momentum_offset; unconnected: none.
     Outputs:
       p_WCoM_corrected (2) [m], v_WCoM_corrected (2) [m/s]: the corrected
         reference,
@@ -243,6 +253,7 @@ class ZmpCorrector(LeafSystem):
         self._polygon = self.DeclareAbstractInputPort(
             "support_polygon", Value[object](default_polygon))
         self._margin_mode = self.DeclareVectorInputPort("margin_mode", 1)
+        self._zmp_offset = self.DeclareVectorInputPort("zmp_offset", 2)
         self._xd = self.DeclareDiscreteState(CorrectorState().to_vector())
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self.config.period_s, 0.0, self._tick)
@@ -313,6 +324,9 @@ class ZmpCorrector(LeafSystem):
         d, m, poly = self._read(context)
         single = (self._margin_mode.HasValue(context)
                   and float(self._margin_mode.Eval(context)[0]) > 0.5)
-        s = self._core.tick(self.get_state(context), d, m, poly, single_support=single)
+        offset = (self._zmp_offset.Eval(context) if self._zmp_offset.HasValue(context)
+                  else None)
+        s = self._core.tick(self.get_state(context), d, m, poly, single_support=single,
+                            zmp_offset=offset)
         discrete_state.get_mutable_vector(self._xd).SetFromVector(s.to_vector())
         return EventStatus.Succeeded()

@@ -15,6 +15,18 @@ At a fixed period it reads the plant state and contact results and latches:
 - the CoM position and velocity, p_WCoM, v_WCoM [m, m/s],
 - the ZMP of the measured CoM motion under the LIPM,
   p_WZmp = p_CoM - (h / g) a_CoM, with a_CoM a low-passed finite difference,
+- the centroidal angular momentum L_WCoM (about the CoM, world frame)
+  [kg m²/s] and the ZMP shift its rate makes, which the LIPM leaves out:
+  with the multibody ZMP on flat ground
+      p_x = c_x − h ẍ/(g + z̈) − L̇_y/(m (g + z̈)),
+      p_y = c_y − h ÿ/(g + z̈) + L̇_x/(m (g + z̈)),
+  zmp_angular_offset = (−L̇_y, L̇_x)/(m g) [m], L̇ the finite difference of
+  L over the period, the shift low-passed at angular_offset_filter_hz (z̈
+  left out as in the LIPM). Its L is the plant's (angular_offset_source
+  "measured") or that of the controller's model configuration and its
+  step (input `reference_configuration`, "reference"); L_WCoM is always
+  the plant's. The ZMP corrector can keep p + shift in the polygon
+  (ZmpCorrectorConfig.angular_momentum_offset),
 - each foot's tilt [rad] (angle of its sole normal from world z) and slip [m]
   (horizontal displacement of its sole origin from the start),
 - a latched `fell` flag: the base dropped more than fall_base_drop_m below its
@@ -30,11 +42,12 @@ from pydrake.common.value import Value
 from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from ..errors import DegeneratePolygonError
+from ..errors import BalanceConfigError, DegeneratePolygonError
 from ..geometry import polygon
 from ..robot.icub import IcubModel
 
-__all__ = ["MAX_POLYGON_VERTICES", "SLICES", "STATE_SIZE", "BalanceConfig", "BalanceMonitor"]
+__all__ = ["MAX_POLYGON_VERTICES", "SLICES", "STATE_SIZE", "BalanceConfig", "BalanceMonitor",
+           "angular_zmp_shift", "low_pass"]
 
 GRAVITY = 9.81
 
@@ -44,6 +57,7 @@ _FIELDS = (
     ("a_WCoM_filtered", 2), ("foot_tilt", 2), ("foot_slip", 2),
     ("base_height", 1), ("fell", 1), ("num_contacts", 1), ("normal_force", 1),
     ("polygon_margin_cop", 1), ("polygon_margin_zmp", 1),
+    ("L_WCoM", 3), ("zmp_angular_offset", 2),
 )
 MAX_POLYGON_VERTICES = 8
 SLICES = {}
@@ -56,7 +70,8 @@ STATE_SIZE = _i
 
 @dataclass
 class BalanceConfig:
-    """BalanceMonitor settings: when the robot counts as fallen."""
+    """BalanceMonitor settings: when the robot counts as fallen, the filters
+    of the measured ZMP and of the angular momentum's ZMP shift."""
 
     period_s: float = 0.004
     # base below its start height by this much: deeper than any squat the
@@ -65,13 +80,25 @@ class BalanceConfig:
     fall_foot_tilt_deg: float = 20.0  # a foot tilted past this
     contact_force_threshold_n: float = 1.0  # a corner point is "in contact" above it
     lipm_zmp_filter_hz: float = 20.0  # low-pass of the measured-CoM LIPM ZMP
+    angular_offset_filter_hz: float = 20.0  # low-pass of the angular momentum's ZMP shift
+    # the shift's L: "measured" (the plant's) or "reference" (the
+    # controller's model configuration, input reference_configuration)
+    angular_offset_source: str = "measured"
+
+    def validate(self) -> None:
+        """Raises BalanceConfigError naming a bad field."""
+        if self.angular_offset_source not in ("measured", "reference"):
+            raise BalanceConfigError(
+                f"BalanceConfig.angular_offset_source: {self.angular_offset_source!r} not in "
+                "['measured', 'reference']")
     kinematic_contact_height_m: float = 0.005  # kinematic mode: corner "in contact" below
 
 
 class BalanceMonitor(LeafSystem):
     """Inputs: `plant_state` (q, v), `contact_results` (abstract).
     Outputs: `balance` (vector, see SLICES), `p_WCoP`, `com_state` (6:
-    p_WCoM, v_WCoM), `p_WZmp_lipm`, `foot_tilt_slip` (4: tilts [rad] l, r,
+    p_WCoM, v_WCoM), `p_WZmp_lipm`, `zmp_angular_offset` (2, module
+    docstring), `foot_tilt_slip` (4: tilts [rad] l, r,
     slips [m] l, r), `fell`, `support_polygon` (abstract
     Optional[SupportPolygon]), `feet_polygon` (abstract: hull of the whole
     sole rectangles of the feet touching the ground — the ZMP corrector's
@@ -81,6 +108,7 @@ class BalanceMonitor(LeafSystem):
     def __init__(self, plant: MultibodyPlant, icub: IcubModel, config: BalanceConfig,
                  scene_graph=None):
         super().__init__()
+        config.validate()
         self.set_name("balance_monitor")
         self._plant = plant
         self._icub = icub
@@ -92,6 +120,9 @@ class BalanceMonitor(LeafSystem):
         self._foot_bodies = [s.body().index() for s in self._soles]
         self._foot_of = {int(b): k for k, b in enumerate(self._foot_bodies)}  # body -> foot
         self._alpha = 1.0 - np.exp(-2 * np.pi * config.lipm_zmp_filter_hz * config.period_s)
+        self._alpha_L = 1.0 - np.exp(-2 * np.pi * config.angular_offset_filter_hz
+                                     * config.period_s)
+        self._mg = plant.CalcTotalMass(self._ctx) * GRAVITY  # [N]
 
         nx = plant.num_multibody_states()
         self._state_in = self.DeclareVectorInputPort("plant_state", nx)
@@ -101,6 +132,11 @@ class BalanceMonitor(LeafSystem):
         # support, from the retargeting mapper) selects the feet of
         # `feet_polygon`; unconnected, the feet touching the ground do.
         self._mode_in = self.DeclareVectorInputPort("contact_mode", 1)
+        self._ref_in = self.DeclareVectorInputPort("reference_configuration",
+                                                   plant.num_positions())
+        self._ctx_ref = plant.CreateDefaultContext()
+        # the reference's previous configuration and angular momentum
+        self._ref_prev = self.DeclareDiscreteState(plant.num_positions() + 4)
         self._x = self.DeclareDiscreteState(STATE_SIZE)
         self._poly = self.DeclareAbstractState(Value[object](None))
         # the feet polygon held while the corners move less than 0.1 mm
@@ -113,7 +149,7 @@ class BalanceMonitor(LeafSystem):
 
         self.DeclareStateOutputPort("balance", self._x)
         self.DeclareStateOutputPort("contact_mask", self._mask)
-        for name in ("p_WCoP", "p_WZmp_lipm"):
+        for name in ("p_WCoP", "p_WZmp_lipm", "zmp_angular_offset"):
             self.DeclareVectorOutputPort(name, 2, self._slice_output(name),
                                          {self.all_state_ticket()})
         self.DeclareVectorOutputPort(
@@ -195,6 +231,16 @@ class BalanceMonitor(LeafSystem):
         x[SLICES["a_WCoM_filtered"]] = a
         h_over_g = max(float(p_WCoM[2]), 1e-3) / GRAVITY
         x[SLICES["p_WZmp_lipm"]] = [p - h_over_g * a_i for p, a_i in zip(p_WCoM[:2].tolist(), a)]
+        # the angular momentum's ZMP shift (−L̇_y, L̇_x)/(m g), low-passed
+        L = plant.CalcSpatialMomentumInWorldAboutPoint(ctx, p_WCoM).rotational()
+        x[SLICES["L_WCoM"]] = L
+        L_prev = None if first else prev[SLICES["L_WCoM"]]
+        if cfg.angular_offset_source == "reference":
+            L, L_prev = self._reference_momentum(context, state)
+        x[SLICES["zmp_angular_offset"]] = (
+            [0.0, 0.0] if L_prev is None else
+            low_pass(prev[SLICES["zmp_angular_offset"]].tolist(),
+                     angular_zmp_shift(L, L_prev, cfg.period_s, self._mg), self._alpha_L))
 
         corners_in_contact, mask = [], np.zeros(8)
         X_WS = [s.CalcPoseInWorld(ctx) for s in self._soles]
@@ -264,6 +310,32 @@ class BalanceMonitor(LeafSystem):
             fell = True
         x[SLICES["fell"]] = 1.0 if fell else 0.0
 
+    def _reference_momentum(self, context, state) -> tuple[np.ndarray, np.ndarray | None]:
+        """(L, L_prev) [kg m²/s] of the controller's model configuration
+        (input reference_configuration) about its CoM: the velocity from its
+        step over the period; L_prev None for the first two ticks (or when
+        the input is not connected)."""
+        if not self._ref_in.HasValue(context):
+            return np.zeros(3), None
+        plant, cr, T = self._plant, self._ctx_ref, self._cfg.period_s
+        q = self._ref_in.Eval(context)
+        nq = q.size
+        # layout: q_prev (nq), ticks seen (1), L_prev (3)
+        rp = state.get_mutable_discrete_state(self._ref_prev).get_mutable_value()
+        seen = rp[nq]
+        L, L_prev = np.zeros(3), None
+        plant.SetPositions(cr, q)
+        if seen >= 1:
+            plant.SetVelocities(cr, plant.MapQDotToVelocity(cr, (q - rp[:nq]) / T))
+            L = plant.CalcSpatialMomentumInWorldAboutPoint(
+                cr, plant.CalcCenterOfMassPositionInWorld(cr)).rotational()
+            if seen >= 2:
+                L_prev = rp[nq + 1:].copy()
+            rp[nq + 1:] = L
+        rp[:nq] = q
+        rp[nq] = min(seen + 1, 2)
+        return L, L_prev
+
     def _feet_contacts(self, results: ContactResults, corners_xy: list, mask: np.ndarray,
                        corners_in_contact: list) -> tuple[float, list]:
         """The feet's point contacts in `results` (ones pushing the foot up):
@@ -298,6 +370,20 @@ class BalanceMonitor(LeafSystem):
                     mask[4 * foot + c] = 1
                     corners_in_contact.append(corners_xy[foot][c])
         return f_total, [m_x, m_y]
+
+
+def angular_zmp_shift(L: np.ndarray, L_prev: np.ndarray, dt: float, mg: float
+                      ) -> list[float]:
+    """The ZMP shift [m] of the centroidal angular momentum's rate,
+    (−L̇_y, L̇_x)/(m g), with L̇ = (L − L_prev)/dt (L about the CoM, world
+    frame [kg m²/s]; dt [s]; mg the weight [N])."""
+    return [-(float(L[1]) - float(L_prev[1])) / (dt * mg),
+            (float(L[0]) - float(L_prev[0])) / (dt * mg)]
+
+
+def low_pass(y_prev: list[float], u: list[float], alpha: float) -> list[float]:
+    """One step of the first-order filter y += alpha (u − y), per entry."""
+    return [y + alpha * (ui - y) for y, ui in zip(y_prev, u)]
 
 
 def _nearest(points_xy: list, x: float, y: float) -> int:

@@ -34,6 +34,7 @@ __all__ = [
     "rect_polygon",
     "shrink",
     "signed_distance",
+    "translate",
 ]
 
 # Points closer than this [m] are merged; turns smaller than this (as a
@@ -404,6 +405,13 @@ def project(poly: SupportPolygon, p: np.ndarray) -> np.ndarray:
     t = np.clip(np.einsum("ij,ij->i", q - V, E) / np.einsum("ij,ij->i", E, E), 0.0, 1.0)
     C = V + t[:, None] * E
     return C[np.argmin(np.einsum("ij,ij->i", C - q, C - q))].copy()
+
+
+def translate(poly: SupportPolygon, d_xy: np.ndarray) -> SupportPolygon:
+    """The polygon moved by d_xy (2,) [m]: vertices + d, the same normals A,
+    offsets b + A d."""
+    d = np.asarray(d_xy, dtype=float)[:2]
+    return SupportPolygon(poly.vertices + d, poly.A, poly.b + poly.A @ d)
 
 
 def shrink(poly: SupportPolygon, margin) -> SupportPolygon:
