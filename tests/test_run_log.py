@@ -19,6 +19,7 @@ from robustness_helpers import REPO, WAIT_S, cli, env
 from icub_teleop.app import cli as cli_module
 from icub_teleop.app.diagrams import MakeDiagram
 from icub_teleop.app.run import collect_signals, run_exit_code, run_scenario
+from icub_teleop.app.run_folder import make_folder
 from icub_teleop.app.run_log import (
     LOG_FILE,
     RunLogWriter,
@@ -210,6 +211,16 @@ def test_a_used_out_folder_is_refused_and_left_unchanged(tmp_path, capsys):
                           "--overwrite"])
     assert rc == 0 and not (sc_out / "old.png").exists()
     assert json.loads((sc_out / "summary.json").read_text())["completed"] is True
+
+
+def test_out_may_be_a_symlink_to_a_folder_not_made_yet(tmp_path):
+    target = tmp_path / "disk" / "run"
+    link = tmp_path / "run"
+    link.symlink_to(target)
+    rc = cli_module.main(["run", "stand", "--duration", "0.1", "--out", str(link), "--quiet"])
+    assert rc == 0 and link.is_symlink()
+    assert json.loads((target / "summary.json").read_text())["completed"] is True
+    assert make_folder(tmp_path / "a" / "b").is_dir()
 
 
 # ---------------------------------------------------------------- endings

@@ -85,7 +85,7 @@ from ..motion.yarp_dump import STREAMS
 from ..paths import models_dir
 from .exports import export_run
 from .run import apply_cli_overrides, check_input, run_scenario
-from .run_folder import atomic_write_bytes, atomic_write_json
+from .run_folder import atomic_write_bytes, atomic_write_json, make_folder
 from .scenario import Scenario, load_scenario
 
 __all__ = ["INDEX_COLUMNS", "BatchResult", "Take", "TakeSpec", "cli_batch", "config_hash",
@@ -368,7 +368,7 @@ def run_take(spec: TakeSpec) -> dict:
     a bug of ours (Dask then retries the task once)."""
     w0, c0 = time.perf_counter(), time.process_time()
     out = Path(spec.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    make_folder(out)
     (out / TAKE_FILE).unlink(missing_ok=True)  # not done until written again
     sc = scenario_for_take(_base_scenario(spec.base_scenario_yaml), spec.input,
                            kinematic=spec.kinematic, start_s=spec.start_s, end_s=spec.end_s,
@@ -600,7 +600,7 @@ def run_batch(inputs: list[str], out_dir: Path, *, scenario: str = "replay",
     if first.motion.is_live:
         raise UsageError("batch replays recordings, not live streams")
     out = Path(out_dir).expanduser().resolve()
-    out.mkdir(parents=True, exist_ok=True)
+    make_folder(out)
     specs, skipped = _plan(takes, out, base_yaml, kinematic=kinematic, start_s=start_s,
                            end_s=end_s, plots=plots, rate_hz=rate_hz, force=force)
     done: dict[str, dict] = dict(skipped)

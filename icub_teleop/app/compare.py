@@ -49,7 +49,12 @@ from ..control.controller import PAPER_STACK
 from ..errors import UsageError
 from .plots import polygon_outline
 from .run import check_input, run_scenario
-from .run_folder import atomic_write_bytes, atomic_write_json, default_run_dir
+from .run_folder import (
+    atomic_write_bytes,
+    atomic_write_json,
+    default_run_dir,
+    make_folder,
+)
 from .scenario import Scenario, load_scenario
 
 DEFAULT_SCENARIOS = ("squat", "hip_roll", "grasp", "fall_back")
@@ -162,7 +167,7 @@ def figures(results: dict, out_dir: Path) -> None:
 
 def compare(names, out_dir: Path, quiet: bool = True) -> dict:
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_folder(out_dir)
     results = {n: run_pair(n, out_dir, quiet) for n in names}
     md = table(results)
     (out_dir / "comparison.md").write_text(md + "\n")
@@ -391,7 +396,7 @@ def compare_recordings(sources: list[str], out_dir: Path, modes=DEFAULT_MODES, *
     if len(set(names)) != len(names):
         raise UsageError(f"two recordings have the same name: {names}")
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_folder(out_dir)
     todo = [CompareJob(n, str(s), m, str(out_dir / n / m), base_scenario, speed, start_s,
                        end_s, kinematic, resume or existing_only, existing_only)
             for n, s in zip(names, sources) for m in modes]

@@ -95,6 +95,7 @@ from .run_folder import (
     atomic_write_json,
     atomic_write_npz,
     default_run_dir,
+    make_folder,
 )
 from .run_log import LOG_FILE, RunLogWriter, as_logged, run_metadata, write_signals
 from .scenario import Scenario, load_scenario_motion
@@ -502,7 +503,7 @@ def run_kinematic(scenario: Scenario, out_dir=None, *, record_html: Optional[boo
     the kinematic diagram (run.run_scenario does). motion: the recording
     load_scenario_motion(scenario) returns, when already loaded."""
     out_dir = Path(out_dir) if out_dir else default_run_dir(scenario.name)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_folder(out_dir)
     record_html = scenario.log.replay_html if record_html is None else record_html
     summary: dict = {"scenario": scenario.name, "completed": False, "reason": None,
                      "run_dir": str(out_dir), "kinematic_fast_path": True}

@@ -63,6 +63,7 @@ from .run_folder import (
     atomic_write_json,
     atomic_write_npz,
     default_run_dir,
+    make_folder,
 )
 from .run_log import LOG_FILE, RunLogWriter, drain_loggers, read_run_log, run_metadata
 from .scenario import Scenario, load_scenario, load_scenario_motion
@@ -117,7 +118,7 @@ def run_scenario(scenario: Scenario, out_dir: Optional[Path] = None, *,
     elif build is None:
         build = functools.partial(MakeDiagram, motion=motion)
     out_dir = Path(out_dir) if out_dir else default_run_dir(scenario.name)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_folder(out_dir)
     scenario_yaml = yaml_dump_typed(scenario)
     atomic_write_bytes(out_dir / "scenario.yaml", scenario_yaml.encode())
     record_html = scenario.log.replay_html if record_html is None else record_html

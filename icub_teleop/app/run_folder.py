@@ -17,7 +17,18 @@ import numpy as np
 
 from ..paths import logs_dir
 
-__all__ = ["atomic_write_bytes", "atomic_write_json", "atomic_write_npz", "default_run_dir"]
+__all__ = ["atomic_write_bytes", "atomic_write_json", "atomic_write_npz", "default_run_dir",
+           "make_folder"]
+
+
+def make_folder(path: Path) -> Path:
+    """mkdir -p path, which may be a symlink to a folder not made yet (then
+    its target is made). Returns path."""
+    path = Path(path)
+    if path.is_symlink() and not path.exists():
+        Path(os.path.realpath(path)).mkdir(parents=True, exist_ok=True)
+    path.mkdir(parents=True, exist_ok=True)
+    return path
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
