@@ -171,6 +171,20 @@ def test_a_truncated_log_reads_up_to_its_last_chunk(tmp_path):
     assert seen == sorted(seen) and seen[-1] == 10 and seen[0] < 10
 
 
+def test_a_float32_name_the_run_does_not_log_is_warned_of(tmp_path, caplog):
+    writer = RunLogWriter(tmp_path / LOG_FILE)
+    with caplog.at_level("WARNING"):
+        writer.add_signals({"plant_state": 3, "q_cmd": 2}, None, ["plant_stat", "q_cmd"])
+    writer.close()
+    assert "float32_signals names plant_stat, which this run does not log" in caplog.text
+    caplog.clear()
+    writer = RunLogWriter(tmp_path / "other.mcap")
+    with caplog.at_level("WARNING"):
+        writer.add_signals({"plant_state": 3}, None, ["plant_state"])
+    writer.close()
+    assert caplog.text == ""
+
+
 def test_exit_codes_of_a_run():
     assert run_exit_code({"completed": True, "fell": False}) == 0
     assert run_exit_code({"completed": True, "fell": True}) == 0

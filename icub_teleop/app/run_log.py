@@ -33,6 +33,7 @@ same way).
 """
 
 import json
+import logging
 import os
 import queue
 import re
@@ -68,6 +69,8 @@ from mcap.records import (
 from mcap.stream_reader import StreamReader, get_chunk_data_stream
 
 from ..errors import RunFolderError
+
+_log = logging.getLogger(__name__)
 from .run_folder import json_default
 
 __all__ = ["LOG_FILE", "ZSTD_LEVEL", "RunLog", "RunLogWriter", "SignalFields", "as_logged",
@@ -303,6 +306,10 @@ class RunLogWriter:
         float32_signals (LogConfig.float32_signals), else float64."""
         fields = fields or {}
         float32 = set(float32_signals)
+        unknown = sorted(float32 - set(rows))
+        if unknown:  # a misspelt name would silently log float64
+            _log.warning("LogConfig.float32_signals names %s, which this run does not log "
+                         "(it logs %s)", ", ".join(unknown), ", ".join(sorted(rows)))
         for name, n in rows.items():
             self.add_signal(name, int(n), fields.get(name),
                             "float32" if name in float32 else "float64")
