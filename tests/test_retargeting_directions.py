@@ -95,7 +95,6 @@ class Case:
 
 
 def _cases() -> list[Case]:
-    up, fwd = (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)
     cs: list[Case] = []
     spine = ("jL4L3", "jL1T12", "jT9T8")
     for j in spine:

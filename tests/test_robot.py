@@ -73,7 +73,6 @@ def test_commanded_range_is_robot_software_range_within_plant_limits(station):
 def _moved(plant, ctx, joint, angle, frame, p_F=np.zeros(3)):
     """World displacement of point p_F of `frame` when `joint` goes 0 -> angle,
     expressed in the robot's forward/left/up axes (root_link faces -x)."""
-    X_WR = plant.GetFrameByName("root_link").CalcPoseInWorld(ctx)
     q0 = plant.GetPositions(ctx).copy()
     j = plant.GetJointByName(joint)
     j.set_angle(ctx, 0.0)

@@ -33,6 +33,7 @@ from pydrake.common.value import AbstractValue, Value
 from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
+from scipy.optimize import lsq_linear
 
 from ..errors import BalanceConfigError
 from ..geometry.rotations import rotation_log
@@ -406,8 +407,6 @@ class SupportPhaseManager(LeafSystem):
         reaches within its joint limits (margin included) with the rest of the
         robot at q: weighted bounded Gauss-Newton on the leg's 6 joints (rows
         rotation x 0.1, x y 1, z 3), warm-started from the last solution."""
-        from scipy.optimize import lsq_linear
-
         k = 2 - stance
         idx = self._swing_joints[stance]
         frame = self._soles[k]

@@ -31,6 +31,7 @@ dynamics, every frame under its own name.
 
 import dataclasses
 import logging
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -332,8 +333,6 @@ def _filter_neighbour_collisions(plant, scene_graph, instance, hops: int = 2) ->
 
 
 def _urdf_efforts(urdf: Path) -> dict[str, float]:
-    import xml.etree.ElementTree as ET
-
     efforts = {}
     for j in ET.parse(urdf).getroot().iter("joint"):
         lim = j.find("limit")

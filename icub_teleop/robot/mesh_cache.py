@@ -16,11 +16,14 @@ import logging
 import os
 import re
 import tempfile
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
 import icub_models
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
 
 from ..errors import RobotConfigError, UnknownRobotError
 from ..paths import cache_dir
@@ -105,10 +108,6 @@ def fix_inertias(urdf_text: str) -> tuple[str, list[str]]:
       others is divided by 1000 when that makes it valid; otherwise the
       inertia is replaced by a solid sphere's of the same mass and 5 cm radius.
     """
-    import xml.etree.ElementTree as ET
-
-    import numpy as np
-
     root = ET.fromstring(urdf_text)
     notes: list[str] = []
     keys = ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
@@ -160,8 +159,6 @@ def fix_inertias(urdf_text: str) -> tuple[str, list[str]]:
 def _root_link_as_base(urdf_text: str) -> str:
     """Drop the massless `base_link` welded to `root_link` (identity pose), so
     that Drake makes root_link, the waist, the floating base body."""
-    import xml.etree.ElementTree as ET
-
     root = ET.fromstring(urdf_text)
     for j in root.findall("joint"):
         parent, child = j.find("parent"), j.find("child")
@@ -179,8 +176,6 @@ def _root_link_as_base(urdf_text: str) -> str:
 
 
 def _strip_collisions(urdf_text: str) -> str:
-    import xml.etree.ElementTree as ET
-
     root = ET.fromstring(urdf_text)
     for link in root.iter("link"):
         for c in link.findall("collision"):
@@ -190,8 +185,6 @@ def _strip_collisions(urdf_text: str) -> str:
 
 def _pose_of(el) -> "RigidTransform":
     """X_PC of a URDF joint's <origin> (or of a <frame>'s own xyz/rpy)."""
-    from pydrake.math import RigidTransform, RollPitchYaw
-
     o = el if el.tag == "frame" else el.find("origin")
     if o is None:
         return RigidTransform()
@@ -201,8 +194,6 @@ def _pose_of(el) -> "RigidTransform":
 
 
 def _pose_attrs(X) -> dict[str, str]:
-    from pydrake.math import RollPitchYaw
-
     return {"xyz": " ".join(repr(float(v)) for v in X.translation()),
             "rpy": " ".join(repr(float(v)) for v in RollPitchYaw(X.rotation()).vector())}
 
@@ -221,8 +212,6 @@ def lump_massless_links(urdf_text: str) -> tuple[str, list[str]]:
     each step walks fewer bodies (docs/performance.md). Frames keep their
     names: `plant.GetFrameByName("l_sole")` works as before, and `.body()`
     is the foot."""
-    import xml.etree.ElementTree as ET
-
     root = ET.fromstring(urdf_text)
     links = {link.get("name"): link for link in root.findall("link")}
 
@@ -245,8 +234,6 @@ def lump_massless_links(urdf_text: str) -> tuple[str, list[str]]:
 
     def on_body(name: str):
         """(the body `name` ends up on, X_BN)."""
-        from pydrake.math import RigidTransform
-
         X_BN = RigidTransform()
         while name in lumped:
             parent, X_PL = lumped[name]

@@ -20,7 +20,10 @@ from typing import Optional
 import numpy as np
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
-from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.multibody.inverse_kinematics import (
+    ComPositionConstraint,
+    InverseKinematics,
+)
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.solvers import Solve
 
@@ -115,7 +118,6 @@ def compute_start_posture(config: Optional[RobotConfig] = None) -> StartPosture:
     plant = MultibodyPlant(0.0)
     instance = AddIcub(plant, None, cfg)
     plant.Finalize()
-    icub = IcubModel.from_plant(plant, instance, cfg)
     ctx = plant.CreateDefaultContext()
 
     # Natural width: the soles straight below the hips.
@@ -134,7 +136,6 @@ def compute_start_posture(config: Optional[RobotConfig] = None) -> StartPosture:
         ik.AddOrientationConstraint(sole, RotationMatrix(), plant.world_frame(),
                                     RotationMatrix(), 0.0)
     # CoM over the middle of the support polygon (the origin).
-    from pydrake.multibody.inverse_kinematics import ComPositionConstraint
     com = ComPositionConstraint(plant, None, plant.world_frame(), ctx)
     r = prog.NewContinuousVariables(3, "p_WCoM")
     prog.AddConstraint(com, np.concatenate([q, r]))
