@@ -84,6 +84,7 @@ class BalanceConfig:
     # the shift's L: "measured" (the plant's) or "reference" (the
     # controller's model configuration, input reference_configuration)
     angular_offset_source: str = "measured"
+    kinematic_contact_height_m: float = 0.005  # kinematic mode: corner "in contact" below
 
     def validate(self) -> None:
         """Raises BalanceConfigError naming a bad field."""
@@ -91,7 +92,6 @@ class BalanceConfig:
             raise BalanceConfigError(
                 f"BalanceConfig.angular_offset_source: {self.angular_offset_source!r} not in "
                 "['measured', 'reference']")
-    kinematic_contact_height_m: float = 0.005  # kinematic mode: corner "in contact" below
 
 
 class BalanceMonitor(LeafSystem):
@@ -266,7 +266,7 @@ class BalanceMonitor(LeafSystem):
                     if p_WC_all[foot][c, 2] < cfg.kinematic_contact_height_m:
                         mask[4 * foot + c] = 1
                         corners_in_contact.append(corners_xy[foot][c])
-            f_total = plant.CalcTotalMass(ctx) * GRAVITY
+            f_total = self._mg
             m_xy = (f_total * x[SLICES["p_WZmp_lipm"]]).tolist()
         else:
             f_total, m_xy = self._feet_contacts(self._contacts_in.Eval(context), corners_xy,
