@@ -324,8 +324,8 @@ class ZmpCorrector(LeafSystem):
         d, m, poly = self._read(context)
         single = (self._margin_mode.HasValue(context)
                   and float(self._margin_mode.Eval(context)[0]) > 0.5)
-        offset = (self._zmp_offset.Eval(context) if self._zmp_offset.HasValue(context)
-                  else None)
+        offset = (self._zmp_offset.Eval(context) if self.config.angular_momentum_offset
+                  and self._zmp_offset.HasValue(context) else None)
         s = self._core.tick(self.get_state(context), d, m, poly, single_support=single,
                             zmp_offset=offset)
         discrete_state.get_mutable_vector(self._xd).SetFromVector(s.to_vector())
