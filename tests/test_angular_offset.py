@@ -3,10 +3,15 @@ the measured shift δ = (−L̇_y, L̇_x)/(m g) is what it keeps in the polygon.
 
 import numpy as np
 import pytest
+from pydrake.common.value import Value
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
+from pydrake.systems.primitives import (
+    ConstantValueSource,
+    ConstantVectorSource,
+    TrajectorySource,
+)
 from pydrake.trajectories import PiecewisePolynomial
 from zmp_test_helpers import (
     H_COM,
@@ -19,6 +24,7 @@ from zmp_test_helpers import (
 
 from icub_teleop.app.scenario import load_scenario
 from icub_teleop.balance.correction import ZmpCorrection
+from icub_teleop.balance.corrector import ZmpCorrector
 from icub_teleop.balance.monitor import (
     BalanceConfig,
     BalanceMonitor,
@@ -176,3 +182,29 @@ def test_the_monitor_shift_is_the_inertia_times_the_angular_acceleration(source)
     I_yy = I_G.CalcRotationalInertia().CopyToFullMatrix3()[1, 1]
     assert out[0] == pytest.approx(-I_yy * alpha / mg, rel=0.02)
     assert abs(out[1]) < 0.05 * abs(out[0])
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_the_corrector_system_plans_with_its_zmp_offset_input(enabled):
+    """The LeafSystem's zmp_offset input gives what the tick gives with it
+    (and nothing without the option)."""
+    cfg = zmp_test_config(angular_momentum_offset=enabled)
+    D = _forward_move()
+    delta = np.array([0.025, 0.004])
+    t = 0.004 * np.arange(len(D))
+    b = DiagramBuilder()
+    z = b.AddSystem(ZmpCorrector(cfg))
+    for port, system in (
+            ("p_WCoM_desired", TrajectorySource(PiecewisePolynomial.FirstOrderHold(t, D.T))),
+            ("com_state_measured", ConstantVectorSource(np.r_[0.0, 0.0, H_COM, 0.0, 0.0, 0.0])),
+            ("support_polygon", ConstantValueSource(Value[object](_POLY))),
+            ("zmp_offset", ConstantVectorSource(delta))):
+        b.Connect(b.AddSystem(system).get_output_port(), z.GetInputPort(port))
+    sim = Simulator(b.Build())
+    sim.AdvanceTo(t[-2] + 0.002)  # after the tick at t[-2]
+    ctx = z.GetMyContextFromRoot(sim.get_context())
+    ticks = _ticks(cfg, D, _POLY, np.tile(delta, (len(D), 1)))
+    np.testing.assert_allclose(z.GetOutputPort("p_WCoM_corrected").Eval(ctx),
+                               ticks[len(D) - 2].p_WCoM, atol=1e-12, rtol=0)
+    moved = np.abs(stack(ticks, "p_WCoM") - D).max()
+    assert (moved > 2e-3) == enabled
