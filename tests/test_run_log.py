@@ -202,9 +202,12 @@ def _tree(folder: Path) -> dict:
 
 
 def test_a_used_out_folder_is_refused_and_left_unchanged(tmp_path, capsys):
+    # --out a symlink to a folder not made yet: its target is made
     sc_out = tmp_path / "run"
+    sc_out.symlink_to(tmp_path / "disk" / "run")
     rc = cli_module.main(["run", "stand", "--duration", "0.1", "--out", str(sc_out), "--quiet"])
-    assert rc == 0
+    assert rc == 0 and (tmp_path / "disk" / "run" / "summary.json").is_file()
+    assert make_folder(tmp_path / "a" / "b").is_dir()
     before = _tree(sc_out)
     assert "summary.json" in before and LOG_FILE in before
     capsys.readouterr()
@@ -225,16 +228,7 @@ def test_a_used_out_folder_is_refused_and_left_unchanged(tmp_path, capsys):
                           "--overwrite"])
     assert rc == 0 and not (sc_out / "old.png").exists()
     assert json.loads((sc_out / "summary.json").read_text())["completed"] is True
-
-
-def test_out_may_be_a_symlink_to_a_folder_not_made_yet(tmp_path):
-    target = tmp_path / "disk" / "run"
-    link = tmp_path / "run"
-    link.symlink_to(target)
-    rc = cli_module.main(["run", "stand", "--duration", "0.1", "--out", str(link), "--quiet"])
-    assert rc == 0 and link.is_symlink()
-    assert json.loads((target / "summary.json").read_text())["completed"] is True
-    assert make_folder(tmp_path / "a" / "b").is_dir()
+    assert sc_out.is_symlink()  # the link stays, its target's run replaced
 
 
 # ---------------------------------------------------------------- endings

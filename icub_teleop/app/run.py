@@ -326,7 +326,8 @@ def prepare_out_dir(out: Optional[Path], overwrite: bool) -> None:
     """--out: a folder that does not exist or is empty is used as it is; one
     that holds a run is refused (RunFolderError, the folder untouched),
     unless `overwrite`: then it is replaced. A folder holding anything but a
-    run's files is never replaced."""
+    run's files is never replaced; a symlink to a run folder stays, its
+    target's run is replaced."""
     if out is None or not out.exists():
         return
     if not out.is_dir():
@@ -343,7 +344,7 @@ def prepare_out_dir(out: Optional[Path], overwrite: bool) -> None:
         raise RunFolderError(f"--out {out}: not a run folder (it holds {', '.join(foreign[:4])}"
                              f"{', ...' if len(foreign) > 4 else ''}); --overwrite replaces a "
                              "run folder only")
-    shutil.rmtree(out)
+    shutil.rmtree(out.resolve())
 
 
 def run_exit_code(summary: dict, fail_on_fall: bool = False) -> int:
