@@ -31,8 +31,8 @@ from .robustness import command_summary, input_summary
 from .scenario import Scenario
 
 __all__ = ["LEG_JOINTS", "balance_summary", "cop_model_gap", "corrector_zmp_jumps",
-           "foot_role_summary", "foot_roles", "leg_joint_summary", "margins_in_logged_polygons", "progress_text",
-           "rebuilt_summary",
+           "foot_role_summary", "foot_roles", "leg_joint_summary",
+           "margins_in_logged_polygons", "progress_text", "rebuilt_summary",
            "single_support_figures", "teleop_run_summary", "teleop_summary", "tracking_lag_s"]
 
 # the robot's hip, knee and ankle joints (the joint map retargets them for
@@ -179,8 +179,8 @@ def corrector_zmp_jumps(signals: dict, active: np.ndarray) -> dict:
 def cop_model_gap(signals: dict, active: np.ndarray) -> dict:
     """How far the CoP of the contact forces lies from the LIPM ZMP of the
     measured CoM motion, and from it plus the angular momentum's ZMP shift
-    (BalanceMonitor: p_CoP = c − h ẍ/(g + z̈) ∓ L̇/(m (g + z̈)) on flat
-    ground): rms and p99 of the distance [m] over the samples after the
+    (−L̇_y, L̇_x)/(m g) (BalanceMonitor; on flat ground the CoP is the
+    multibody ZMP): rms and p99 of the distance [m] over the samples after the
     lead-in with at least three sole corners in contact. Empty for a log
     without the shift, or without such samples."""
     b = signals["balance"]

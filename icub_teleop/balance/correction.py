@@ -85,11 +85,11 @@ Formulation choices (the config's switches):
 * Angular momentum (``angular_momentum_offset``). The LIPM leaves out the
   ZMP shift of the centroidal angular momentum's rate, δ = (−L̇_y, L̇_x)/(m g)
   (:mod:`.monitor`): on flat ground the CoP is the multibody ZMP, the
-  reference's LIPM ZMP p plus δ when the robot tracks it. With the
-  measured δ (the `zmp_offset` argument, low-passed by the monitor) the
-  tick constrains p + δ: the ZMP polygon and the capture polygon are
-  moved by −δ. δ comes mostly from the operator's own rotation of trunk
-  and legs (a fast squat), which the CoM reference does not change.
+  reference's LIPM ZMP p plus δ when the robot tracks it. With δ (the
+  `zmp_offset` argument: the monitor's, of the plant's or the controller
+  model's momentum, low-passed) the tick constrains p + δ: the ZMP
+  polygon and the capture polygon are moved by −δ. Off by default: the
+  evaluation is in docs/results.md ("Faster operators").
 
 The tick holds the last safe reference (never outputs garbage) on
 non-finite input, a degenerate polygon or a failed solve, and counts it in
@@ -306,7 +306,7 @@ class ZmpCorrection:
         com_state_measured (6): p_WCoM [m], v_WCoM [m/s], its z the LIPM
         height h; polygon: the support polygon, unshrunk (None: hold);
         single_support: shrink it by the single-support margins;
-        zmp_offset (2) [m]: the measured angular momentum's ZMP shift δ,
+        zmp_offset (2) [m]: the angular momentum's ZMP shift δ,
         used with config.angular_momentum_offset (None or non-finite: 0)."""
         cfg = self.config
         T, g = cfg.period_s, cfg.gravity_mps2
@@ -364,12 +364,10 @@ class ZmpCorrection:
             delta = np.asarray(zmp_offset, dtype=float).reshape(-1)[:2]
             delta = (np.clip(delta, -cfg.angular_offset_max_m, cfg.angular_offset_max_m)
                      if np.isfinite(delta).all() else None)
-        if cfg.capture_constraint:
-            Pc = self.capture_polygon(P)
-            if delta is not None:
-                Pc = translate(Pc, -delta)
-        if delta is not None:
+        Pc = self.capture_polygon(P) if cfg.capture_constraint else None
+        if delta is not None:  # constrain p + δ: both polygons moved by −δ
             P = translate(P, -delta)
+            Pc = translate(Pc, -delta) if Pc is not None else None
         if cfg.capture_constraint:
             beta, lam = dcm_coefficients(T, k)
             xi = c + beta * v

@@ -126,8 +126,8 @@ class ZmpCorrectorConfig:
       of 0 turns it off. com_feedback_planned: the offset goes into the
       QP's desired CoM (the reference carries it, its ZMP inside the
       polygon) instead of onto the command after the QP.
-    angular_momentum_offset: constrain the LIPM ZMP plus the measured
-      angular momentum's ZMP shift δ = (−L̇_y, L̇_x)/(m g) (the monitor's
+    angular_momentum_offset: constrain the LIPM ZMP plus the angular
+      momentum's ZMP shift δ = (−L̇_y, L̇_x)/(m g) (the monitor's
       `zmp_angular_offset`, the `zmp_offset` input) to the polygon, i.e.
       the ZMP polygon and the capture polygon moved by −δ (:mod:`.correction`);
       |δ| is clipped to angular_offset_max_m [m] per axis.
@@ -226,7 +226,7 @@ class ZmpCorrector(LeafSystem):
         when unconnected, default_polygon is used.
       margin_mode (1, optional): 0 (or unconnected) shrinks the polygon by the
         double-support margins, 1 by the single-support ones (config).
-      zmp_offset (2, optional) [m]: the measured angular momentum's ZMP
+      zmp_offset (2, optional) [m]: the angular momentum's ZMP
         shift (BalanceMonitor's `zmp_angular_offset`), used with
         config.angular_momentum_offset; unconnected: none.
     Outputs:
